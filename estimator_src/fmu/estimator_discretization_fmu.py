@@ -1,0 +1,13 @@
+"""FMU adapter of the discretization estimator (see EstimatorDiscretization.md)."""
+
+from estimator_src.discretization import Discretization
+from lct_common.fmu_adapter import EstimatorSlave
+
+
+class EstimatorDiscretization(EstimatorSlave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = "ADCS attitude and rate held between the 1 Hz ADCS updates (discretization)"
+
+    def make_core(self):
+        return Discretization(reset=self.reset, q0=self.r(self.v_q0))

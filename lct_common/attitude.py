@@ -1,0 +1,311 @@
+"""Quaternion and frame maths shared by the plant and every estimator.
+
+Conventions (``shared/ICD.md``, Shuster 1993, Crassidis & Markley 2003):
+
+- quaternions are scalar-last, ``q = [rho; q4]``, unit norm;
+- ``A(q) = (q4^2 - |rho|^2) I + 2 rho rho^T - 2 q4 [rho x]`` maps inertial to body
+  coordinates, ``v_B = A(q_BN) v_N``;
+- the product follows Shuster's order, ``A(q (x) p) = A(q) A(p)``;
+- ``Xi(q) = [q4 I + [rho x]; -rho^T]`` so that ``q_dot = 1/2 Xi(q) omega`` (paper Eq. 6-7);
+- the generalised Rodrigues parameters ``dp = f drho / (a + dq4)`` (paper Eq. 8-9).
+
+Every function is a numba kernel (see ``lct_common.jit``) that takes and returns float64
+numpy arrays, so the same code serves the compiled filters and plain Python callers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lct_common.jit import njit
+
+R_LCT_B = np.diag([-1.0, -1.0, 1.0])
+"""Rotation from body to LCT frame, paper Eq. 1 (it is its own inverse)."""
+
+
+@njit
+def skew(v):
+    """Cross-product matrix ``[v x]`` so that ``skew(v) @ w == cross(v, w)``."""
+    m = np.zeros((3, 3))
+    m[0, 1] = -v[2]
+    m[0, 2] = v[1]
+    m[1, 0] = v[2]
+    m[1, 2] = -v[0]
+    m[2, 0] = -v[1]
+    m[2, 1] = v[0]
+    return m
+
+
+@njit
+def cross(a, b):
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@njit
+def quat_normalize(q):
+    """Unit quaternion in the direction of ``q``; raises on a zero or non-finite norm."""
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if not (n > 0.0) or not math.isfinite(n):
+        raise ValueError("quaternion with zero or non-finite norm")
+    return q / n
+
+
+@njit
+def quat_mult(q, p):
+    """Shuster's product ``q (x) p`` with ``A(q (x) p) = A(q) A(p)``.
+
+    ``q (x) p = [q4 p_v + p4 q_v - q_v x p_v ; q4 p4 - q_v . p_v]``
+    (Crassidis & Markley 2003, Eq. 4-5).
+    """
+    out = np.empty(4)
+    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
+    p1, p2, p3, p4 = p[0], p[1], p[2], p[3]
+    out[0] = q4 * p1 + p4 * q1 - (q2 * p3 - q3 * p2)
+    out[1] = q4 * p2 + p4 * q2 - (q3 * p1 - q1 * p3)
+    out[2] = q4 * p3 + p4 * q3 - (q1 * p2 - q2 * p1)
+    out[3] = q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3)
+    return out
+
+
+@njit
+def quat_inv(q):
+    """Inverse (conjugate) of a unit quaternion, ``[-rho; q4]``."""
+    out = np.empty(4)
+    out[0] = -q[0]
+    out[1] = -q[1]
+    out[2] = -q[2]
+    out[3] = q[3]
+    return out
+
+
+@njit
+def attitude_matrix(q):
+    """Attitude matrix ``A(q)`` (inertial to body) of a unit quaternion."""
+    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
+    a = np.empty((3, 3))
+    a[0, 0] = q1 * q1 - q2 * q2 - q3 * q3 + q4 * q4
+    a[0, 1] = 2.0 * (q1 * q2 + q3 * q4)
+    a[0, 2] = 2.0 * (q1 * q3 - q2 * q4)
+    a[1, 0] = 2.0 * (q1 * q2 - q3 * q4)
+    a[1, 1] = -q1 * q1 + q2 * q2 - q3 * q3 + q4 * q4
+    a[1, 2] = 2.0 * (q2 * q3 + q1 * q4)
+    a[2, 0] = 2.0 * (q1 * q3 + q2 * q4)
+    a[2, 1] = 2.0 * (q2 * q3 - q1 * q4)
+    a[2, 2] = -q1 * q1 - q2 * q2 + q3 * q3 + q4 * q4
+    return a
+
+
+@njit
+def rotate(q, v_n):
+    """``A(q) v_n`` without forming the matrix (inertial to body)."""
+    rho = q[:3]
+    q4 = q[3]
+    t = 2.0 * cross(v_n, rho)  # -2 rho x v
+    return v_n + q4 * t + cross(rho, t) * -1.0
+
+
+@njit
+def quat_from_matrix(a):
+    """Unit quaternion with ``A(q) = a`` (Shepperd's method, robust for every rotation).
+
+    Returns the representative with ``q4 >= 0``.
+    """
+    tr = a[0, 0] + a[1, 1] + a[2, 2]
+    q = np.empty(4)
+    # Choose the largest of 4 q4^2, 4 q1^2, ... to avoid cancellation.
+    k = 3
+    best = tr
+    for i in range(3):
+        if a[i, i] > best:
+            best = a[i, i]
+            k = i
+    if k == 3:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q[3] = 0.25 * s
+        q[0] = (a[1, 2] - a[2, 1]) / s
+        q[1] = (a[2, 0] - a[0, 2]) / s
+        q[2] = (a[0, 1] - a[1, 0]) / s
+    elif k == 0:
+        s = 2.0 * math.sqrt(1.0 + 2.0 * a[0, 0] - tr)
+        q[0] = 0.25 * s
+        q[3] = (a[1, 2] - a[2, 1]) / s
+        q[1] = (a[0, 1] + a[1, 0]) / s
+        q[2] = (a[0, 2] + a[2, 0]) / s
+    elif k == 1:
+        s = 2.0 * math.sqrt(1.0 + 2.0 * a[1, 1] - tr)
+        q[1] = 0.25 * s
+        q[3] = (a[2, 0] - a[0, 2]) / s
+        q[0] = (a[0, 1] + a[1, 0]) / s
+        q[2] = (a[1, 2] + a[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + 2.0 * a[2, 2] - tr)
+        q[2] = 0.25 * s
+        q[3] = (a[0, 1] - a[1, 0]) / s
+        q[0] = (a[0, 2] + a[2, 0]) / s
+        q[1] = (a[1, 2] + a[2, 1]) / s
+    if q[3] < 0.0:
+        q = -q
+    return q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+
+
+@njit
+def xi_matrix(q):
+    """``Xi(q) = [q4 I3 + [rho x]; -rho^T]`` (4x3), paper Eq. 7."""
+    x = np.empty((4, 3))
+    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
+    x[0, 0] = q4
+    x[0, 1] = -q3
+    x[0, 2] = q2
+    x[1, 0] = q3
+    x[1, 1] = q4
+    x[1, 2] = -q1
+    x[2, 0] = -q2
+    x[2, 1] = q1
+    x[2, 2] = q4
+    x[3, 0] = -q1
+    x[3, 1] = -q2
+    x[3, 2] = -q3
+    return x
+
+
+@njit
+def omega_matrix(w, dt):
+    """Discrete propagation matrix ``Omega_bar(w)`` for a rate held constant over ``dt``.
+
+    ``q(t+dt) = Omega_bar q(t)`` is the exact solution of ``q_dot = 1/2 Xi(q) w`` for constant
+    ``w`` (Crassidis & Markley 2003, Eq. 29-30):
+    ``Omega_bar = [[cos(|w|dt/2) I - [psi x], psi], [-psi^T, cos(|w|dt/2)]]``,
+    ``psi = sin(|w| dt/2) w / |w|``.
+    """
+    wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    half = 0.5 * wn * dt
+    c = math.cos(half)
+    # sin(x)/|w| written to stay exact as |w| -> 0: sin(half)/wn = dt/2 * sinc(half)
+    if half > 1e-8:
+        s = math.sin(half) / wn
+    else:
+        s = 0.5 * dt * (1.0 - half * half / 6.0)
+    p0, p1, p2 = s * w[0], s * w[1], s * w[2]
+    o = np.empty((4, 4))
+    o[0, 0] = c
+    o[0, 1] = p2
+    o[0, 2] = -p1
+    o[0, 3] = p0
+    o[1, 0] = -p2
+    o[1, 1] = c
+    o[1, 2] = p0
+    o[1, 3] = p1
+    o[2, 0] = p1
+    o[2, 1] = -p0
+    o[2, 2] = c
+    o[2, 3] = p2
+    o[3, 0] = -p0
+    o[3, 1] = -p1
+    o[3, 2] = -p2
+    o[3, 3] = c
+    return o
+
+
+@njit
+def quat_propagate(q, w, dt):
+    """``Omega_bar(w) q``, renormalised: the exact step of ``q_dot = 1/2 Xi(q) w`` for constant w."""
+    q_new = omega_matrix(w, dt) @ q
+    return q_new / math.sqrt(q_new @ q_new)
+
+
+@njit
+def dp_to_dq(dp, a, f):
+    """Generalised Rodrigues parameters to error quaternion, paper Eq. 9.
+
+    ``dq4 = (-a|dp|^2 + f sqrt(f^2 + (1 - a^2)|dp|^2)) / (f^2 + |dp|^2)``,
+    ``drho = (a + dq4) dp / f``.
+    """
+    n2 = dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2]
+    dq = np.empty(4)
+    dq4 = (-a * n2 + f * math.sqrt(f * f + (1.0 - a * a) * n2)) / (f * f + n2)
+    k = (a + dq4) / f
+    dq[0] = k * dp[0]
+    dq[1] = k * dp[1]
+    dq[2] = k * dp[2]
+    dq[3] = dq4
+    return dq
+
+
+@njit
+def dq_to_dp(dq, a, f):
+    """Error quaternion to generalised Rodrigues parameters, paper Eq. 8: ``dp = f drho / (a + dq4)``.
+
+    The representative with ``dq4 >= 0`` is used, so the parameters describe the shorter of the two
+    rotations and stay finite (with a = 1 they are singular only at a 360 deg rotation).
+    """
+    s = 1.0 if dq[3] >= 0.0 else -1.0
+    k = f / (a + s * dq[3])
+    out = np.empty(3)
+    out[0] = k * s * dq[0]
+    out[1] = k * s * dq[1]
+    out[2] = k * s * dq[2]
+    return out
+
+
+@njit
+def error_quat(q_true, q_hat):
+    """Error quaternion ``dq = q_true (x) q_hat^-1`` (ICD; paper Eq. 8)."""
+    return quat_mult(q_true, quat_inv(q_hat))
+
+
+@njit
+def error_angle(q_true, q_hat):
+    """Rotation angle of ``dq = q_true (x) q_hat^-1``, in rad, in [0, pi].
+
+    Paper Eq. 26 writes ``theta = 2 asin(|drho|)``; for a unit ``dq`` this equals
+    ``2 atan2(|drho|, |dq4|)``, which is used because it keeps full precision near 0 and near
+    180 deg and does not depend on the sign (the double cover) of either quaternion.
+    """
+    dq = error_quat(q_true, q_hat)
+    nv = math.sqrt(dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2])
+    return 2.0 * math.atan2(nv, abs(dq[3]))
+
+
+@njit
+def align_hemisphere(q_hat, q_ref):
+    """``q_hat`` or ``-q_hat``, whichever lies in the hemisphere of ``q_ref`` (before Eq. 25)."""
+    if q_hat @ q_ref < 0.0:
+        return -q_hat
+    return q_hat.copy()
+
+
+@njit
+def quat_from_rotvec(phi):
+    """Quaternion of a rotation vector ``phi`` (axis times angle) such that ``A(q) = exp(-[phi x])``.
+
+    ``q = [sin(|phi|/2) phi/|phi| ; cos(|phi|/2)]``: rotating a frame by ``phi``.
+    """
+    ang = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+    q = np.empty(4)
+    if ang > 1e-12:
+        s = math.sin(0.5 * ang) / ang
+    else:
+        s = 0.5 - ang * ang / 48.0
+    q[0] = s * phi[0]
+    q[1] = s * phi[1]
+    q[2] = s * phi[2]
+    q[3] = math.cos(0.5 * ang)
+    return q
+
+
+def error_angles(q_true: np.ndarray, q_hat: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`error_angle` over rows of (N, 4) arrays, in rad."""
+    q_true = np.asarray(q_true, dtype=float)
+    q_hat = np.asarray(q_hat, dtype=float)
+    rho_t, t4 = q_true[:, :3], q_true[:, 3]
+    rho_h, h4 = -q_hat[:, :3], q_hat[:, 3]
+    # dq = q_true (x) q_hat^-1, Shuster's product written for rows
+    vec = t4[:, None] * rho_h + h4[:, None] * rho_t - np.cross(rho_t, rho_h)
+    sc = t4 * h4 - np.einsum("ij,ij->i", rho_t, rho_h)
+    return 2.0 * np.arctan2(np.linalg.norm(vec, axis=1), np.abs(sc))

@@ -1,0 +1,296 @@
+"""The FMI plumbing every FMU of the project shares, written once.
+
+An FMU script subclasses :class:`VectorSlave`, declares its variables with
+:meth:`VectorSlave.add_real` (scalars and ``name[1..n]`` vectors), ``add_int`` and
+``add_bool``, and implements three hooks:
+
+- ``start()``: build the numerical core from the parameters (called when initialisation
+  mode is left, and again after an FMI reset);
+- ``step(t, h)``: advance the core from ``t`` to ``t + h`` reading inputs and writing outputs
+  through the views returned by ``add_real``;
+- optionally ``check_inputs()``: return an error message or ``None``.
+
+What the base class does for every FMU:
+
+- all Real variables live in one float64 array indexed by value reference, so a batched
+  ``fmi2GetReal``/``fmi2SetReal`` is one numpy gather or scatter, and the core reads its
+  inputs as array views with no per-variable Python call;
+- outputs are declared ``initial="exact"`` so that the model description validates
+  (``shared/NOTES.md``);
+- before each step the Real inputs are checked for NaN/inf, ``q_adcs`` (if declared) for a
+  unit norm, and the step size for being positive; a failure, or any exception inside the
+  core, is reported as fmi2Error with a log message that names the variable (or the
+  exception) and the simulation time, never as a crash of the host;
+- ``fmi2Reset`` returns the instance to its start values and rebuilds the core.
+"""
+
+from __future__ import annotations
+
+import math
+import traceback
+
+import numpy as np
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.enums import Fmi2Initial
+from pythonfmu.variables import Boolean, Integer, Real
+
+_CAPACITY = 512
+QUAT_NORM_TOL = 1e-6
+"""Largest accepted | |q_adcs| - 1 |: the plant sends normalised quaternions in float64."""
+
+
+class VectorSlave(Fmi2Slave):
+    """Base class of the project's FMUs (see the module docstring)."""
+
+    author = "cubesat-lct contributors"
+    license = "MIT"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.author = VectorSlave.author
+        self.license = VectorSlave.license
+        self._r = np.zeros(_CAPACITY)
+        self._is_real = np.zeros(_CAPACITY, dtype=bool)
+        self._real_starts: dict[int, float] = {}
+        self._other_starts: dict[str, object] = {}
+        self._inputs: list[tuple[str, slice]] = []
+        self._quat_inputs: list[tuple[str, slice]] = []
+        self._failed = False
+        self._idx_cache: dict[tuple, np.ndarray] = {}
+
+    # -- declaration -------------------------------------------------------------------------------
+    def add_real(self, name, n=None, causality="output", description="", start=0.0, variability=None):
+        """Declare a Real scalar (``n=None``) or the vector ``name[1..n]``; return its array view.
+
+        ``causality`` is one of ``input``, ``output``, ``parameter``, ``local``. Parameters are
+        ``fixed`` (set before initialisation); inputs and outputs are ``continuous``.
+        """
+        caus = getattr(Fmi2Causality, causality)
+        if variability is None:
+            variability = "fixed" if causality == "parameter" else "continuous"
+        var = getattr(Fmi2Variability, variability)
+        names = [name] if n is None else [f"{name}[{i + 1}]" for i in range(n)]
+        starts = np.broadcast_to(np.asarray(start, dtype=float), (len(names),))
+        first = len(self.vars)
+        for k, full in enumerate(names):
+            vr = len(self.vars)
+            kw = {"causality": caus, "description": description, "variability": var}
+            if causality == "output":
+                kw["initial"] = Fmi2Initial.exact
+            self._r[vr] = starts[k]
+            self._is_real[vr] = True
+            self._real_starts[vr] = float(starts[k])
+            self.register_variable(
+                Real(full, start=float(starts[k]), getter=self._getter(vr), setter=self._setter(vr), **kw),
+                nested=False,
+            )
+        view = slice(first, first + len(names))
+        if causality == "input":
+            self._inputs.append((name, view))
+        if n is None:
+            return first
+        return view
+
+    def _getter(self, vr):
+        return lambda: float(self._r[vr])
+
+    def _setter(self, vr):
+        def set_(v):
+            self._r[vr] = v
+
+        return set_
+
+    def add_int(self, name, causality="parameter", description="", start=0, variability=None):
+        return self._add_other(Integer, int, name, causality, description, start, variability)
+
+    def add_bool(self, name, causality="parameter", description="", start=False, variability=None):
+        return self._add_other(Boolean, bool, name, causality, description, start, variability)
+
+    def _add_other(self, cls, cast, name, causality, description, start, variability):
+        caus = getattr(Fmi2Causality, causality)
+        if variability is None:
+            variability = "fixed" if causality == "parameter" else "discrete"
+        kw = {"causality": caus, "description": description,
+              "variability": getattr(Fmi2Variability, variability)}
+        if causality == "output":
+            kw["initial"] = Fmi2Initial.exact
+        setattr(self, name, cast(start))
+        self._other_starts[name] = cast(start)
+        self.register_variable(cls(name, start=cast(start), **kw), nested=False)
+
+    def declare_quaternion_input(self, name, view):
+        """Mark an input vector as a unit quaternion, checked before every step."""
+        self._quat_inputs.append((name, view))
+
+    def r(self, view):
+        """The array view of a declared Real vector (inputs: read; outputs: write)."""
+        return self._r[view]
+
+    # -- hooks for subclasses ------------------------------------------------------------------------
+    def start(self):  # pragma: no cover - every FMU overrides it
+        raise NotImplementedError
+
+    def step(self, t, h):  # pragma: no cover
+        raise NotImplementedError
+
+    def check_inputs(self):
+        return None
+
+    # -- FMI ---------------------------------------------------------------------------------------------
+    def exit_initialization_mode(self):
+        try:
+            self.start()
+        except Exception as exc:  # a bad parameter: report it, the host sees fmi2Error
+            self._error(f"initialisation failed: {exc}")
+            raise
+
+    def reset(self):
+        """fmi2Reset: start values back, core rebuilt on the next initialisation."""
+        for vr, v in self._real_starts.items():
+            self._r[vr] = v
+        for name, v in self._other_starts.items():
+            setattr(self, name, v)
+        self._failed = False
+
+    def do_step(self, current_time, step_size):
+        if self._failed:
+            self._error("the instance is in an error state; reset or free it", current_time)
+            return False
+        if not (step_size > 0.0) or not math.isfinite(step_size):
+            self._error(f"communication step size must be positive and finite, got {step_size!r}",
+                        current_time)
+            return False
+        msg = self._validate_inputs()
+        if msg is not None:
+            self._error(msg, current_time)
+            return False
+        try:
+            self.step(current_time, step_size)
+        except Exception as exc:
+            tb = traceback.extract_tb(exc.__traceback__)[-1]
+            self._error(f"{type(exc).__name__} in step: {exc} ({tb.filename.rsplit('/', 1)[-1]}:"
+                        f"{tb.lineno})", current_time)
+            self._failed = True
+            return False
+        return True
+
+    def _validate_inputs(self):
+        r = self._r
+        # One reduction over each contiguous run of inputs; the per-variable search runs only
+        # when it fails (a sum is non-finite if any term is; a false alarm from overflow of
+        # huge finite values just falls through the search).
+        for run in self._input_runs:
+            if not math.isfinite(r[run].sum()):
+                for name, view in self._inputs:
+                    vals = r[view]
+                    if not np.isfinite(vals).all():
+                        bad = int(np.flatnonzero(~np.isfinite(vals))[0])
+                        label = name if view.stop - view.start == 1 else f"{name}[{bad + 1}]"
+                        return f"input {label} is not finite ({float(vals[bad])!r})"
+        for name, view in self._quat_inputs:
+            q = r[view]
+            nq = math.sqrt(float(q @ q))
+            if abs(nq - 1.0) > QUAT_NORM_TOL:
+                return f"input {name} is not a unit quaternion (norm {nq:.9g})"
+        return self.check_inputs()
+
+    @property
+    def _input_runs(self):
+        runs = self.__dict__.get("_runs")
+        if runs is None:
+            runs = []
+            for _, view in sorted(self._inputs, key=lambda nv: nv[1].start):
+                if runs and runs[-1].stop == view.start:
+                    runs[-1] = slice(runs[-1].start, view.stop)
+                else:
+                    runs.append(view)
+            self.__dict__["_runs"] = runs
+        return runs
+
+    def _error(self, msg, t=None):
+        where = f" at t = {t:.6f} s" if t is not None else ""
+        self.log(f"[{self.instance_name}] {msg}{where}", Fmi2Status.error)
+
+    # Batched access: one gather/scatter on the value array, index arrays cached per request.
+    def _index(self, vrs):
+        key = tuple(vrs)
+        idx = self._idx_cache.get(key)
+        if idx is None:
+            idx = np.asarray(key, dtype=np.intp)
+            if idx.size and (idx.min() < 0 or idx.max() >= len(self.vars) or not self._is_real[idx].all()):
+                raise TypeError(f"value references {list(key)} are not all Real variables")
+            self._idx_cache[key] = idx
+        return idx
+
+    def get_real(self, vrs):
+        return self._r[self._index(vrs)].tolist()
+
+    def set_real(self, vrs, values):
+        self._r[self._index(vrs)] = values
+
+
+class EstimatorSlave(VectorSlave):
+    """The estimator interface of ``shared/ICD.md``: inputs from the plant, ``q_hat``/``omega_hat``.
+
+    A subclass sets ``description``, declares its own parameters in ``declare()`` and builds its
+    core in ``make_core()``; the core is an ``estimator_src.base.EstimatorCore``.
+    """
+
+    uses_torque = False
+    step_size = 0.005
+    """Default communication step (LCT rate, 200 Hz), written as the FMU's default experiment."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=800.0, step_size=self.step_size)
+        self.v_omega_gyro = self.add_real("omega_gyro", 3, "input", "gyro angular rate, rad/s, LCT frame")
+        self.v_b_magn = self.add_real("b_magn", 3, "input", "magnetometer field, T, LCT frame")
+        self.v_b_ref = self.add_real("b_ref", 3, "input", "reference geomagnetic field (IGRF), T, N frame")
+        self.v_q_adcs = self.add_real("q_adcs", 4, "input", "ADCS attitude q_BN, scalar-last, held at 1 Hz",
+                                      start=[0.0, 0.0, 0.0, 1.0])
+        self.v_omega_adcs = self.add_real("omega_adcs", 3, "input", "ADCS body rate, rad/s, B frame")
+        self.add_int("adcs_count", "input", "number of ADCS updates received; a change is an update")
+        if self.uses_torque:
+            self.v_torque = self.add_real("torque", 3, "input", "total torque M of Eq. 14, N.m, B frame")
+        else:
+            self.v_torque = None
+        self.declare_quaternion_input("q_adcs", self.v_q_adcs)
+        self.v_q_hat = self.add_real("q_hat", 4, "output", "estimated attitude q_BN, scalar-last",
+                                     start=[0.0, 0.0, 0.0, 1.0])
+        self.v_omega_hat = self.add_real("omega_hat", 3, "output", "estimated body rate, rad/s, B frame")
+        self.add_bool("reset", "parameter",
+                      "reset the attitude to q_adcs at each ADCS update (false: convergence study)", True)
+        self.v_q0 = self.add_real("q0", 4, "parameter", "initial attitude estimate q_BN when no ADCS update"
+                                  " is used (reset=false)", start=[0.0, 0.0, 0.0, 1.0])
+        self.declare()
+        self.core = None
+
+    def declare(self):
+        """Declare the estimator's own parameters and diagnostic outputs."""
+
+    def make_core(self):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def start(self):
+        self.core = self.make_core()
+        self._write_outputs()
+
+    def step(self, t, h):
+        r = self._r
+        torque = r[self.v_torque] if self.v_torque is not None else _ZERO3
+        self.core.step(h, r[self.v_omega_gyro], r[self.v_b_magn], r[self.v_b_ref], r[self.v_q_adcs],
+                       r[self.v_omega_adcs], self.adcs_count, torque)
+        self._write_outputs()
+
+    def _write_outputs(self):
+        r = self._r
+        r[self.v_q_hat] = self.core.q_hat
+        r[self.v_omega_hat] = self.core.omega_hat
+        self.write_diagnostics()
+
+    def write_diagnostics(self):
+        """Copy the core's diagnostic values into the output variables (filters override)."""
+
+
+_ZERO3 = np.zeros(3)

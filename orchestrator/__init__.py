@@ -1,0 +1,1 @@
+"""Master algorithm, build, checks and the command line."""

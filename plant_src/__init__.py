@@ -1,0 +1,1 @@
+"""Numerical core of the CubeSat plant (no FMI imports)."""
