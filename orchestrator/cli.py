@@ -1,0 +1,84 @@
+"""The ``lctsim`` command: build and check the FMUs, run co-simulations and the paper's study.
+
+Subcommands are registered in :data:`COMMANDS`; each has a ``configure(parser)`` and a
+``run(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _configure_build(p):
+    p.add_argument("--force", action="store_true", help="rebuild even when nothing changed")
+    p.add_argument("--only", nargs="+", metavar="MODEL_ID", help="build only these model identifiers")
+
+
+def _run_build(args) -> int:
+    from orchestrator.build import build_all
+
+    build_all(force=args.force, only=args.only)
+    return 0
+
+
+def _configure_check(p):
+    p.add_argument("paths", nargs="*", type=Path,
+                   help="FMU files to check (default: every .fmu in fmus/, built first if needed)")
+    p.add_argument("--timeout", type=float, default=300.0, help="seconds allowed per FMU (default 300)")
+
+
+def _run_check(args) -> int:
+    from orchestrator.build import FMU_DIR, build_all
+    from orchestrator.fmu_check import check_isolated
+
+    paths = args.paths
+    if not paths:
+        build_all(echo=lambda *_: None)
+        paths = sorted(FMU_DIR.glob("*.fmu"))
+    missing = [p for p in paths if not p.is_file()]
+    if missing:
+        print(f"error: no such FMU file: {', '.join(map(str, missing))}", file=sys.stderr)
+        return 2
+    failed = 0
+    for path in paths:
+        report = check_isolated(path, timeout_s=args.timeout)
+        print(report.format(), flush=True)
+        failed += not report.passed
+    print(f"{len(paths) - failed} of {len(paths)} FMUs passed every check")
+    return 1 if failed else 0
+
+
+COMMANDS = {
+    "build": ("build every FMU of the project into fmus/", _configure_build, _run_build),
+    "check": ("check FMUs in isolation (validation, lifecycle, independence, reset, bad input)",
+              _configure_check, _run_check),
+}
+
+
+def _register_optional():
+    """Subcommands of modules that may add themselves (co-simulation, study, benchmarks)."""
+    try:
+        from orchestrator import commands
+    except ImportError:
+        return
+    COMMANDS.update(commands.COMMANDS)
+
+
+def main(argv=None) -> int:
+    _register_optional()
+    ap = argparse.ArgumentParser(prog="lctsim", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (help_, configure, _) in COMMANDS.items():
+        configure(sub.add_parser(name, help=help_, description=help_))
+    args = ap.parse_args(argv)
+    try:
+        return COMMANDS[args.command][2](args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
