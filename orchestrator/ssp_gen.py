@@ -1,0 +1,348 @@
+"""The co-simulation system described once, in code, and written as SSP 1.0 files into ``ssp/``.
+
+What the files say (``shared/ICD.md``):
+
+- ``SystemStructure.ssd``: the plant ``CubeSatPlant`` and the five estimators as components
+  (FMU sources ``resources/<ModelIdentifier>.fmu``), their connectors, one connection from the
+  plant to every estimator input of the ICD, each component's period as the Open Simulation
+  Platform annotation ``<osp:StepSizeHint value="..."/>`` (what libcosim reads), a default
+  experiment (0 to 800 s) whose OSP annotation gives libcosim's fixed-step base step (the
+  greatest common divisor of the periods).
+- ``<scenario>.ssv``: one parameter set per scenario (``dynamic``, ``nominal`` and the
+  convergence study's ``convergence_dynamic``, ``convergence_nominal`` with every filter at
+  ``reset=false``). Each file holds bare FMU variable names; every component binds every set.
+
+How the parameter sets are chosen. SSP 1.0 has no notion of alternative parameter sets, and
+libcosim (the second engine this system must run in) reads only component-level bindings,
+without ``prefix`` or parameter mappings, and treats the bindings of a component as named
+alternatives: the set whose ``ParameterSet/@name`` is asked for, by default the first one.
+The orchestrator follows the same rule (``orchestrator.master``), so the same ``.ssd`` runs the
+same scenario in both tools; the default (first) scenario is written first. Packing a
+scenario's ``.ssp`` (``orchestrator.ssp_pack``) rewrites the ``.ssd`` with that scenario first,
+so a tool that can only use the default set runs the intended one.
+
+Because a set is bound to every component, a name in it applies to every component that has
+a variable of that name, and is ignored by the others (SSP allows ignoring names that do not
+resolve). The names are chosen so that this is what is meant: ``q0`` is both the plant's
+initial attitude and the estimators' initial estimate — equal, as in the paper (scenario
+section and Table 2: both [0, 0, 0, 1]); ``regime``/``tuning``/``reset`` exist only in the
+estimators; ``omega0``, ``control_mode``, ``seed`` and ``adcs_knowledge`` only in the plant.
+:func:`check_bindings` tests this against the real model descriptions.
+
+Run ``python -m orchestrator.ssp_gen`` to rewrite the checked-in files;
+``tests/cosim/test_ssp.py`` checks that they equal what :func:`write_all` writes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+
+from lxml import etree
+
+ROOT = Path(__file__).resolve().parent.parent
+SSP_DIR = ROOT / "ssp"
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+OSP_ANNOTATION_TYPE = "com.opensimulationplatform"
+TICK_S = Fraction(1, 1_000_000)
+"""The master's time base (ICD: 1 tick = 1 µs); every period is a whole number of ticks."""
+
+STOP_TIME_S = 800.0
+DEFAULT_PERIOD_S = 0.005
+
+
+@dataclass(frozen=True)
+class Var:
+    """An FMI variable of the ICD: ``name`` (vector base name), length ``n`` (None: scalar), type."""
+
+    name: str
+    n: int | None = None
+    type: str = "Real"
+
+    def scalars(self) -> list[str]:
+        return [self.name] if self.n is None else [f"{self.name}[{i}]" for i in range(1, self.n + 1)]
+
+
+PLANT_OUTPUTS = (
+    Var("q_true", 4), Var("omega_true", 3), Var("q_adcs", 4), Var("omega_adcs", 3),
+    Var("adcs_count", None, "Integer"), Var("omega_gyro", 3), Var("b_magn", 3), Var("b_ref", 3),
+    Var("torque", 3), Var("eps_adcs", 3),
+)
+ESTIMATOR_INPUTS = (
+    Var("omega_gyro", 3), Var("b_magn", 3), Var("b_ref", 3), Var("q_adcs", 4), Var("omega_adcs", 3),
+    Var("adcs_count", None, "Integer"),
+)
+ESTIMATOR_OUTPUTS = (Var("q_hat", 4), Var("omega_hat", 3))
+USQUE_DIAGNOSTICS = (Var("bias_hat", 3), Var("sigma_att"), Var("sigma_bias"), Var("dp_norm"))
+USQUESD_DIAGNOSTICS = (Var("sigma_att"), Var("sigma_omega"), Var("dp_norm"))
+
+
+@dataclass(frozen=True)
+class Component:
+    name: str
+    model_identifier: str
+    inputs: tuple[Var, ...]
+    outputs: tuple[Var, ...]
+    period_s: float = DEFAULT_PERIOD_S
+    is_plant: bool = False
+    is_filter: bool = False
+
+    @property
+    def source(self) -> str:
+        return f"resources/{self.model_identifier}.fmu"
+
+
+def components(plant_period_s: float = DEFAULT_PERIOD_S, estimator_period_s: float = DEFAULT_PERIOD_S
+               ) -> tuple[Component, ...]:
+    """The system: the plant and the five estimators of the ICD, in the master's stepping order."""
+    est = estimator_period_s
+    return (
+        Component("plant", "CubeSatPlant", (), PLANT_OUTPUTS, plant_period_s, is_plant=True),
+        Component("discretization", "EstimatorDiscretization", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS, est),
+        Component("extrapolation", "EstimatorExtrapolation", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS, est),
+        Component("propagation", "EstimatorPropagation", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS, est),
+        Component("usque", "EstimatorUsque", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS + USQUE_DIAGNOSTICS, est,
+                  is_filter=True),
+        Component("usquesd", "EstimatorUsquesd", ESTIMATOR_INPUTS + (Var("torque", 3),),
+                  ESTIMATOR_OUTPUTS + USQUESD_DIAGNOSTICS, est, is_filter=True),
+    )
+
+
+ESTIMATORS = tuple(c.name for c in components() if not c.is_plant)
+FILTERS = tuple(c.name for c in components() if c.is_filter)
+
+
+def connections(comps: tuple[Component, ...]) -> list[tuple[str, str, str, str]]:
+    """(start element, start connector, end element, end connector): plant -> every estimator input."""
+    plant = next(c for c in comps if c.is_plant)
+    out_names = {s for v in plant.outputs for s in v.scalars()}
+    conns = []
+    for c in comps:
+        for v in c.inputs:
+            for s in v.scalars():
+                if s not in out_names:
+                    raise ValueError(f"{c.name}.{s} has no plant output to connect to")
+                conns.append((plant.name, s, c.name, s))
+    return conns
+
+
+# -- scenarios: the parameter sets -------------------------------------------------------------------
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    plant: dict = field(default_factory=dict)
+    estimators: dict = field(default_factory=dict)
+
+
+def _plant_regimes() -> dict[str, dict]:
+    """Plant parameter values per regime: the plant's own ``plant_src.scenarios`` when it exists.
+
+    The fallback is the paper's scenario section (dynamic: omega0 = [0.22, 0.24, 0.24] rad/s,
+    detumbling; nominal: omega0 = [0.01, 0.01, 0.01] rad/s, wheel pointing law; both from
+    q0 = [0, 0, 0, 1]).
+    """
+    regimes = {
+        "dynamic": {"q0": [0.0, 0.0, 0.0, 1.0], "omega0": [0.22, 0.24, 0.24], "control_mode": 2},
+        "nominal": {"q0": [0.0, 0.0, 0.0, 1.0], "omega0": [0.01, 0.01, 0.01], "control_mode": 1},
+    }
+    try:
+        from plant_src import scenarios as plant_scenarios  # noqa: PLC0415
+    except ImportError:
+        return regimes
+    for name in regimes:
+        own = getattr(plant_scenarios, "plant_parameters", None)
+        if own is not None:
+            regimes[name] = {k: v for k, v in own(name).items()}
+    return regimes
+
+
+REGIME_CODE = {"dynamic": 0, "nominal": 1}
+TUNING_CODE = {"paper": 0, "consistent": 1}
+KNOWLEDGE_CODE = {"truth": 0, "determined": 1}
+DEFAULT_SEED = 1
+
+
+def scenarios() -> dict[str, Scenario]:
+    regimes = _plant_regimes()
+    out = {}
+    for regime in ("dynamic", "nominal"):
+        plant = dict(regimes[regime])
+        plant.setdefault("seed", DEFAULT_SEED)
+        plant.setdefault("adcs_knowledge", KNOWLEDGE_CODE["truth"])
+        est = {"regime": REGIME_CODE[regime], "tuning": TUNING_CODE["paper"]}
+        out[regime] = Scenario(regime, f"{regime} regime, 1 Hz resets to the ADCS attitude (paper Table 4)",
+                               plant, {**est, "reset": True})
+        out[f"convergence_{regime}"] = Scenario(
+            f"convergence_{regime}", f"{regime} regime, filters without reset (paper Table 3, Figures 9-10)",
+            plant, {**est, "reset": False})
+    return out
+
+
+SCENARIO_ORDER = ("dynamic", "nominal", "convergence_dynamic", "convergence_nominal")
+
+
+def parameter_values(sc: Scenario) -> list[tuple[str, str, object]]:
+    """Flat (scalar name, SSP type, value) list of a scenario's parameter set."""
+    rows = []
+    for group in (sc.plant, sc.estimators):
+        for name in sorted(group):
+            value = group[name]
+            if isinstance(value, (list, tuple)):
+                for i, v in enumerate(value, start=1):
+                    rows.append((f"{name}[{i}]", "Real", float(v)))
+            elif isinstance(value, bool):
+                rows.append((name, "Boolean", value))
+            elif isinstance(value, int):
+                rows.append((name, "Integer", value))
+            else:
+                rows.append((name, "Real", float(value)))
+    return rows
+
+
+# -- XML ---------------------------------------------------------------------------------------------------
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def _fmt(x: float) -> str:
+    return repr(float(x))
+
+
+def ticks(period_s: float) -> int:
+    """A period as a whole number of ticks (ICD); raises if it is not one."""
+    f = Fraction(str(period_s)) / TICK_S
+    if f.denominator != 1 or f <= 0:
+        raise ValueError(f"period {period_s} s is not a positive whole number of {float(TICK_S)} s ticks")
+    return int(f)
+
+
+def base_step_s(comps) -> float:
+    g = 0
+    for c in comps:
+        g = math.gcd(g, ticks(c.period_s))
+    return float(g * TICK_S)
+
+
+def ssd_tree(default_scenario: str = "dynamic", plant_period_s: float = DEFAULT_PERIOD_S,
+             estimator_period_s: float = DEFAULT_PERIOD_S, stop_time_s: float = STOP_TIME_S,
+             include: tuple[str, ...] | None = None):
+    """The ``.ssd``; ``include`` keeps only the named components (tests with a partial system)."""
+    comps = tuple(c for c in components(plant_period_s, estimator_period_s) if include is None or c.name in include)
+    order = [default_scenario] + [s for s in SCENARIO_ORDER if s != default_scenario]
+    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap={k: NS[k] for k in ("ssd", "ssc", "ssv")},
+                         version="1.0", name="cubesat_lct")
+    system = etree.SubElement(root, _q("ssd", "System"), name="cubesat_lct",
+                              description="6U CubeSat plant with ADCS and LCT sensors, and five LCT attitude "
+                                          "estimators (shared/ICD.md)")
+    elements = etree.SubElement(system, _q("ssd", "Elements"))
+    for c in comps:
+        e = etree.SubElement(elements, _q("ssd", "Component"), name=c.name, type="application/x-fmu-sharedlibrary",
+                             source=c.source)
+        cons = etree.SubElement(e, _q("ssd", "Connectors"))
+        for kind, group in (("input", c.inputs), ("output", c.outputs)):
+            for v in group:
+                for s in v.scalars():
+                    con = etree.SubElement(cons, _q("ssd", "Connector"), name=s, kind=kind)
+                    etree.SubElement(con, _q("ssc", v.type))
+        binds = etree.SubElement(e, _q("ssd", "ParameterBindings"))
+        for sc in order:
+            etree.SubElement(binds, _q("ssd", "ParameterBinding"), source=f"{sc}.ssv")
+        ann = etree.SubElement(etree.SubElement(e, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                               type=OSP_ANNOTATION_TYPE)
+        etree.SubElement(ann, _q("osp", "StepSizeHint"), nsmap={"osp": NS["osp"]}, value=_fmt(c.period_s))
+    conns = etree.SubElement(system, _q("ssd", "Connections"))
+    for se, sc_, ee, ec in connections(comps):
+        etree.SubElement(conns, _q("ssd", "Connection"), startElement=se, startConnector=sc_, endElement=ee,
+                         endConnector=ec)
+    de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime="0.0", stopTime=_fmt(stop_time_s))
+    ann = etree.SubElement(etree.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                           type=OSP_ANNOTATION_TYPE)
+    alg = etree.SubElement(ann, _q("osp", "Algorithm"), nsmap={"osp": NS["osp"]})
+    etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_fmt(base_step_s(comps)))
+    return root
+
+
+def ssv_tree(sc: Scenario):
+    root = etree.Element(_q("ssv", "ParameterSet"), nsmap={"ssv": NS["ssv"], "ssc": NS["ssc"]}, version="1.0",
+                         name=sc.name, description=sc.description)
+    params = etree.SubElement(root, _q("ssv", "Parameters"))
+    for name, typ, value in parameter_values(sc):
+        p = etree.SubElement(params, _q("ssv", "Parameter"), name=name)
+        text = ("true" if value else "false") if typ == "Boolean" else (str(value) if typ == "Integer"
+                                                                           else _fmt(value))
+        etree.SubElement(p, _q("ssv", typ), value=text)
+    return root
+
+
+def to_bytes(tree) -> bytes:
+    return etree.tostring(tree, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+
+
+def generate(default_scenario: str = "dynamic", **kw) -> dict[str, bytes]:
+    """File name -> content of every file of the SSP description (``kw``: see :func:`ssd_tree`)."""
+    files = {"SystemStructure.ssd": to_bytes(ssd_tree(default_scenario, **kw))}
+    for name, sc in scenarios().items():
+        files[f"{name}.ssv"] = to_bytes(ssv_tree(sc))
+    return files
+
+
+def write_all(out_dir: Path = SSP_DIR, **kw) -> list[Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, data in generate(**kw).items():
+        p = out_dir / name
+        p.write_bytes(data)
+        paths.append(p)
+    return paths
+
+
+# -- checks -----------------------------------------------------------------------------------------------
+def validate(path: Path) -> None:
+    """Schema check with fmpy's SSP 1.0 schemas; raises with the schema's messages."""
+    from fmpy.ssp.ssd import validate_tree
+
+    path = Path(path)
+    schema = {".ssd": "SystemStructureDescription.xsd", ".ssv": "SystemStructureParameterValues.xsd"}[path.suffix]
+    validate_tree(etree.parse(str(path)).getroot(), schema)
+
+
+def check_bindings(model_descriptions: dict[str, object]) -> list[str]:
+    """Problems of the parameter sets against the FMUs' model descriptions (by component name).
+
+    Each name of a set must be a parameter (or input) of at least one component, and of no
+    component other than those it is meant for (see the module docstring).
+    """
+    meant = {"q0": None}  # applies to every component that has it
+    problems = []
+    comps = components()
+    for sc in scenarios().values():
+        plant_names = {n for n, _, _ in parameter_values(Scenario("", "", sc.plant, {}))}
+        est_names = {n for n, _, _ in parameter_values(Scenario("", "", {}, sc.estimators))}
+        for name in sorted(plant_names | est_names):
+            have = [c.name for c in comps if c.name in model_descriptions and name in model_descriptions[c.name]]
+            if not have:
+                problems.append(f"{sc.name}.ssv: {name} is a variable of no component")
+                continue
+            if name.split("[")[0] in meant:
+                continue
+            intended = {"plant"} if name in plant_names else set(ESTIMATORS)
+            wrong = [h for h in have if h not in intended]
+            if wrong:
+                problems.append(f"{sc.name}.ssv: {name} would also be applied to {', '.join(wrong)}")
+    return problems
+
+
+if __name__ == "__main__":
+    for p in write_all():
+        validate(p)
+        print(f"wrote {p.relative_to(ROOT)}")
