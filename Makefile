@@ -17,6 +17,8 @@ setup: $(STAMP)
 
 ## The main job: build every FMU, check each one, run the paper's study on its defaults.
 study: $(STAMP)
+	$(BIN)/lctsim build
+	$(BIN)/lctsim check
 	$(BIN)/lctsim study
 
 ## The test suite (what .ci/run runs): builds the FMUs, then pytest (slow studies excluded).
