@@ -1,0 +1,17 @@
+"""FMU adapter of the linear-extrapolation estimator (see EstimatorExtrapolation.md)."""
+
+from estimator_src.extrapolation import Extrapolation
+from lct_common.fmu_adapter import EstimatorSlave
+
+
+class EstimatorExtrapolation(EstimatorSlave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = "Attitude extrapolated from the two most recent ADCS updates (linear extrapolation)"
+
+    def declare(self):
+        self.add_int("method", "parameter", "0 = linear in the quaternion components, normalised (paper);"
+                     " 1 = geodesic (constant-rate continuation of the last update interval)", 0)
+
+    def make_core(self):
+        return Extrapolation(reset=self.reset, q0=self.r(self.v_q0), method=self.method)

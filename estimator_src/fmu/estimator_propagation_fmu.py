@@ -1,0 +1,13 @@
+"""FMU adapter of the gyro quaternion-propagation estimator (see EstimatorPropagation.md)."""
+
+from estimator_src.propagation import Propagation
+from lct_common.fmu_adapter import EstimatorSlave
+
+
+class EstimatorPropagation(EstimatorSlave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = "ADCS attitude propagated with the LCT gyro (quaternion kinematics, Eq. 6-7)"
+
+    def make_core(self):
+        return Propagation(reset=self.reset, q0=self.r(self.v_q0))

@@ -1,0 +1,160 @@
+"""Tunings of the two filters: the paper's Table 2 as printed, and one consistent with the sensors.
+
+Two presets per filter, selected by ``tuning`` (0 = ``paper``, 1 = ``consistent``), each for the
+two regimes of Table 2 (``regime`` 0 = dynamic, 1 = nominal: only the initial state and covariance
+depend on it). All values are SI (rad, rad/s, T); the derivation of every number is below.
+
+Reading of Table 2 (paper, "Convergence Study for the Kalman Filters")
+---------------------------------------------------------------------------
+- ``sigma_beta,dyn = 1 deg`` and ``sigma_omega = 10 deg / 1 deg`` are printed without a time unit.
+  They are initial standard deviations of a *rate*; the reading taken is deg/s (a MATLAB
+  ``deg2rad`` of the printed number, used as rad/s). With deg/h a 0.05 deg/s bias would sit
+  180 sigma away from the initial guess and could not be learnt.
+- ``beta_0 = 0.1 deg/h`` and ``omega_0 = 0.2 rad/s`` (dyn) / ``0.01 rad/s`` (nom) are scalars:
+  applied to every axis (the paper's truths start at [0.22; 0.24; 0.24] and [0.01; 0.01; 0.01]).
+- ``sigma_v = 2.0569e-6 rad/s^(1/2)`` and ``sigma_u = 4.6651e-10 rad/s^(3/2)`` are the printed
+  values of Eq. 18. ``sigma_u = BRW / sqrt(3 t_bias)`` with BRW = 0.01 deg/h = 4.848e-8 rad/s and
+  t_bias = 3600 s reproduces it. ``sigma_v`` is 0.1 deg/sqrt(h) = 2.909e-5 rad/s^(1/2) divided by
+  sqrt(200), not ``ARW sqrt(B)`` (which would give 4.11e-4 with ARW in deg/sqrt(h)); the printed
+  number is used (``shared/NOTES.md``, "Gyro and filter noise figures").
+- USQUESD ``sigma_gyro = 0.01 deg/s/sqrt(Hz)`` is the data-sheet *density*; "as printed" uses the
+  number as a per-sample standard deviation, 0.01 deg/s = 1.745e-4 rad/s.
+- ``sigma_Q,omega = 0.05 deg/s`` and ``sigma_Q,dp = 1e-9 rad`` are per-step standard deviations
+  (Eq. 22 is a discrete covariance: it is added per filter step).
+- ``sigma_magn = 0.2 uT`` for both filters (Eq. 20, 23).
+
+The ``consistent`` tuning (the sensors the plant simulates, ``shared/NOTES.md``)
+-----------------------------------------------------------------------------------
+- Gyro IAM-20380, rate-noise density N_g = 0.01 deg/s/sqrt(Hz) = 1.7453e-4 rad/s/sqrt(Hz), white
+  noise drawn per 200 Hz sample with band B = 200 Hz (as the paper's Simulink block): per-sample
+  standard deviation ``sigma_g = N_g sqrt(B) = 0.1414 deg/s = 2.4682e-3 rad/s``.
+  USQUE's angle random walk ``sigma_v`` is the density itself: over a step dt a zero-order-held
+  sample adds an attitude error of variance ``(sigma_g dt)^2 = N_g^2 B dt^2 = sigma_v^2 dt`` with
+  ``B dt = 1``, so ``sigma_v = N_g = 1.7453e-4 rad/s^(1/2)``. USQUESD's gyro measurement noise is
+  the per-sample value, ``sigma_gyro = sigma_g = 2.4682e-3 rad/s``.
+- Gyro bias random walk: the data sheet gives no figure; the paper's ``sigma_u`` (above) is kept.
+- Magnetometer RM-3100: 20 nT noise (paper Table 1; 15 nT RMS at cycle count 200 in the data
+  sheet, plus 13 nT resolution whose quantisation adds 13/sqrt(12) = 3.8 nT): ``sigma_magn = 20 nT``.
+- USQUESD rate process noise: the plant hands the filter the total torque (ICD), so the model
+  error of Eq. 14 is what the torque held over one 5 ms step and the unmodelled remainder leave.
+  Taking an unmodelled torque of ``sigma_M = 1e-6 N m`` (ten times the largest environmental
+  torque of this 6U, ``shared/NOTES.md``) on the smallest inertia 0.0333 kg m^2 over dt = 5 ms:
+  ``sigma_Q,omega = sigma_M dt / I_z = 1.5e-7 rad/s`` per step.
+- ``sigma_Q,dp``: the attitude kinematics is exact given the rate, so the paper's 1e-9 rad floor
+  (per step) is kept.
+- Initial states and covariances (Eq. 17, 21) are those of Table 2 in both tunings: they describe
+  the initial knowledge, not the sensors.
+
+Not from Table 2: ``sigma_reset_att`` (rad), the attitude uncertainty a filter takes at an ADCS
+reset (its covariance block is set to ``sigma_reset_att^2 I``, cross terms zeroed; see the filter
+modules). Default 1e-6 rad: the ADCS sends the truth in the paper's set-up
+(``adcs_knowledge = 0``); for a determined attitude use the ADCS knowledge error (about 0.1 deg =
+1.745e-3 rad).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+DEG = math.pi / 180.0
+HOUR = 3600.0
+LCT_DT = 0.005
+"""LCT sample interval, s (200 Hz)."""
+
+PAPER, CONSISTENT = 0, 1
+DYNAMIC, NOMINAL = 0, 1
+
+GYRO_DENSITY = 0.01 * DEG
+"""IAM-20380 rate-noise density, rad/s/sqrt(Hz) (Table 1)."""
+GYRO_BAND = 200.0
+"""Band of the simulated white gyro noise, Hz (one draw per 200 Hz sample)."""
+GYRO_SIGMA_SAMPLE = GYRO_DENSITY * math.sqrt(GYRO_BAND)
+"""Per-sample gyro noise standard deviation, rad/s (2.4682e-3 = 0.1414 deg/s)."""
+MAGN_SIGMA = 20e-9
+"""RM-3100 noise standard deviation, T (Table 1)."""
+INERTIA_DEFAULT = (8.0 / 12.0 * (0.2**2 + 0.3**2), 8.0 / 12.0 * (0.1**2 + 0.3**2), 8.0 / 12.0 * (0.1**2 + 0.2**2))
+"""Principal inertia of the 8 kg, 0.1 x 0.2 x 0.3 m uniform box, kg m^2: (0.0867, 0.0667, 0.0333)."""
+SIGMA_RESET_ATT = 1e-6
+"""Default attitude standard deviation taken at an ADCS reset, rad (ADCS sends the truth)."""
+SIGMA_TORQUE_UNMODELLED = 1e-6
+"""Unmodelled torque behind the consistent USQUESD rate process noise, N m."""
+
+
+@dataclass(frozen=True)
+class UsqueTuning:
+    """USQUE numbers (SI). State order inside the filter: ``[dp; beta]`` (Eq. 10 lists ``[beta; dp]``)."""
+
+    beta0: float  # initial gyro bias, each LCT axis, rad/s
+    sigma_beta0: float  # Eq. 17, rad/s
+    sigma_dp0: float  # Eq. 17, rad
+    sigma_v: float  # angle random walk, rad/s^(1/2), Eq. 18-19
+    sigma_u: float  # bias random walk, rad/s^(3/2), Eq. 18-19
+    sigma_magn: float  # Eq. 20, T
+    sigma_reset_att: float = SIGMA_RESET_ATT  # rad
+
+    def with_overrides(self, **kw) -> UsqueTuning:
+        """Replace the fields given with a non-negative value (negative = keep the preset)."""
+        return _override(self, kw)
+
+
+@dataclass(frozen=True)
+class UsquesdTuning:
+    """USQUESD numbers (SI). State order inside the filter: ``[dp; omega]`` (Eq. 13 lists ``[omega; dp]``)."""
+
+    omega0: float  # initial rate, each body axis, rad/s
+    sigma_omega0: float  # Eq. 21, rad/s
+    sigma_dp0: float  # Eq. 21, rad
+    sigma_Q_omega: float  # Eq. 22, rad/s per step
+    sigma_Q_dp: float  # Eq. 22, rad per step
+    sigma_gyro: float  # Eq. 23, rad/s per sample
+    sigma_magn: float  # Eq. 23, T
+    sigma_reset_att: float = SIGMA_RESET_ATT  # rad
+    sigma_reset_omega: float = 1e-4  # rad/s, used only when the rate is reset to omega_adcs
+
+    def with_overrides(self, **kw) -> UsquesdTuning:
+        return _override(self, kw)
+
+
+def _override(obj, kw):
+    names = {f.name for f in fields(obj)}
+    unknown = set(kw) - names
+    if unknown:
+        raise ValueError(f"unknown tuning fields {sorted(unknown)}")
+    given = {k: float(v) for k, v in kw.items() if v is not None and v >= 0.0}
+    return replace(obj, **given)
+
+
+def usque_tuning(tuning: int = CONSISTENT, regime: int = DYNAMIC) -> UsqueTuning:
+    """USQUE preset: Table 2 initial values of the ``regime`` with the ``tuning``'s noise figures."""
+    _check(tuning, regime)
+    if regime == DYNAMIC:
+        sigma_beta0, sigma_dp0 = 1.0 * DEG, 50.0 * DEG
+    else:
+        sigma_beta0, sigma_dp0 = 0.1 * DEG / HOUR, 1.0 * DEG
+    common = dict(beta0=0.1 * DEG / HOUR, sigma_beta0=sigma_beta0, sigma_dp0=sigma_dp0, sigma_u=4.6651e-10)
+    if tuning == PAPER:
+        return UsqueTuning(sigma_v=2.0569e-6, sigma_magn=0.2e-6, **common)
+    return UsqueTuning(sigma_v=GYRO_DENSITY, sigma_magn=MAGN_SIGMA, **common)
+
+
+def usquesd_tuning(tuning: int = CONSISTENT, regime: int = DYNAMIC) -> UsquesdTuning:
+    """USQUESD preset: Table 2 initial values of the ``regime`` with the ``tuning``'s noise figures."""
+    _check(tuning, regime)
+    if regime == DYNAMIC:
+        omega0, sigma_omega0, sigma_dp0 = 0.2, 10.0 * DEG, 50.0 * DEG
+    else:
+        omega0, sigma_omega0, sigma_dp0 = 0.01, 1.0 * DEG, 1.0 * DEG
+    common = dict(omega0=omega0, sigma_omega0=sigma_omega0, sigma_dp0=sigma_dp0, sigma_Q_dp=1e-9)
+    if tuning == PAPER:
+        return UsquesdTuning(sigma_Q_omega=0.05 * DEG, sigma_gyro=0.01 * DEG, sigma_magn=0.2e-6, **common)
+    sigma_q_omega = SIGMA_TORQUE_UNMODELLED * LCT_DT / min(INERTIA_DEFAULT)
+    return UsquesdTuning(sigma_Q_omega=sigma_q_omega, sigma_gyro=GYRO_SIGMA_SAMPLE, sigma_magn=MAGN_SIGMA,
+                         **common)
+
+
+def _check(tuning, regime):
+    if int(tuning) not in (PAPER, CONSISTENT):
+        raise ValueError(f"tuning must be 0 (paper) or 1 (consistent), got {tuning}")
+    if int(regime) not in (DYNAMIC, NOMINAL):
+        raise ValueError(f"regime must be 0 (dynamic) or 1 (nominal), got {regime}")
