@@ -125,6 +125,12 @@ def build_one(src: FmuSource, force: bool = False) -> tuple[Path, bool]:
         finally:
             sys.path.remove(str(tmp / "stage"))
             sys.modules.pop(src.script.stem, None)
+            # Forget every module imported from the stage: it is deleted below, and a cached
+            # package pointing there would hide the next FMU's modules of the same package.
+            stage_dir = str(tmp / "stage")
+            for name, mod in list(sys.modules.items()):
+                if (getattr(mod, "__file__", None) or "").startswith(stage_dir):
+                    del sys.modules[name]
         if Path(built).name != src.fmu_path.name:
             raise RuntimeError(f"pythonfmu named the FMU {Path(built).name}, expected {src.fmu_path.name}")
         shutil.move(built, src.fmu_path)  # whole file or nothing: no half-written FMU in fmus/
