@@ -361,11 +361,7 @@ def _initialise(cfg, system, specs, inst) -> dict:
     # A name of the set that no component has is a typo, or belongs to a component left out:
     # kept in the run's facts (the tests require it to be empty for the full system).
     unresolved = sorted(n for n in all_names if not any(n in inst[s.name].vars for s in specs))
-    for key, ov in cfg.overrides.items():
-        if key == "*":
-            for name in ov:
-                if not any(name in inst[s.name].vars for s in specs):
-                    raise ValueError(f"override {name!r} matches no component")
+    unmatched = sorted(n for n in cfg.overrides.get("*", {}) if not any(n in inst[s.name].vars for s in specs))
     stop = cfg.stop_time_s if cfg.stop_time_s is not None else system.stop_time_s
     if stop is None:
         raise ValueError("no stop time: give one or set the default experiment")
@@ -382,6 +378,7 @@ def _initialise(cfg, system, specs, inst) -> dict:
                                  f"{system.start_time_s:.6f} s ({exc}); FMU log: {i.log_tail()}",
                                  spec.name, call, None, system.start_time_s) from None
     return {"parameter_sets": chosen, "parameters": applied, "unresolved_parameters": unresolved,
+            "unmatched_overrides": unmatched,
             "stop_time_s": stop,
             "start_time_s": system.start_time_s,
             "model_identifiers": {s.name: inst[s.name].model_identifier for s in specs}}

@@ -238,8 +238,7 @@ def ssd_tree(default_scenario: str = "dynamic", plant_period_s: float = DEFAULT_
     """The ``.ssd``; ``include`` keeps only the named components (tests with a partial system)."""
     comps = tuple(c for c in components(plant_period_s, estimator_period_s) if include is None or c.name in include)
     order = [default_scenario] + [s for s in SCENARIO_ORDER if s != default_scenario]
-    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap={k: NS[k] for k in ("ssd", "ssc", "ssv")},
-                         version="1.0", name="cubesat_lct")
+    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=dict(NS), version="1.0", name="cubesat_lct")
     system = etree.SubElement(root, _q("ssd", "System"), name="cubesat_lct",
                               description="6U CubeSat plant with ADCS and LCT sensors, and five LCT attitude "
                                           "estimators (shared/ICD.md)")
@@ -258,7 +257,7 @@ def ssd_tree(default_scenario: str = "dynamic", plant_period_s: float = DEFAULT_
             etree.SubElement(binds, _q("ssd", "ParameterBinding"), source=f"{sc}.ssv")
         ann = etree.SubElement(etree.SubElement(e, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
                                type=OSP_ANNOTATION_TYPE)
-        etree.SubElement(ann, _q("osp", "StepSizeHint"), nsmap={"osp": NS["osp"]}, value=_fmt(c.period_s))
+        etree.SubElement(ann, _q("osp", "StepSizeHint"), value=_fmt(c.period_s))
     conns = etree.SubElement(system, _q("ssd", "Connections"))
     for se, sc_, ee, ec in connections(comps):
         etree.SubElement(conns, _q("ssd", "Connection"), startElement=se, startConnector=sc_, endElement=ee,
@@ -266,7 +265,9 @@ def ssd_tree(default_scenario: str = "dynamic", plant_period_s: float = DEFAULT_
     de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime="0.0", stopTime=_fmt(stop_time_s))
     ann = etree.SubElement(etree.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
                            type=OSP_ANNOTATION_TYPE)
-    alg = etree.SubElement(ann, _q("osp", "Algorithm"), nsmap={"osp": NS["osp"]})
+    # The osp namespace is declared on the root: libcosim's parser (boost property_tree) would
+    # take an xmlns attribute on osp:Algorithm for an algorithm element.
+    alg = etree.SubElement(ann, _q("osp", "Algorithm"))
     etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_fmt(base_step_s(comps)))
     return root
 

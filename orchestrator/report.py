@@ -1,0 +1,233 @@
+"""``report.md``: the study's tables beside the paper's, the figures and the set-up (no FMI).
+
+Tables: Table 4 (ours, the paper's, and the ratio ours / paper's) for the paper's set-up and,
+as its own table, with the ADCS sending its determined attitude; Eq. 27's %theta; Table 3
+(``dp_norm`` and the true error of the runs without reset) with convergence times; each
+estimator's wall time per step measured inside the runs beside the paper's MATLAB figures.
+Wherever one of our numbers differs from the paper's by more than a factor of two, a short
+explanation follows the table.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+PAPER_TABLE4 = {
+    # ||RMSE q_err|| dynamic, nominal; RMSE theta_vect [deg] dynamic, nominal (paper Table 4)
+    "discretization": (6.2262e-2, 3.0998e-3, 7.1392, 0.3552),
+    "extrapolation": (1.0161e-2, 3.9099e-3, 0.6264, 0.4480),
+    "propagation": (2.9049e-4, 2.4878e-3, 0.0332, 0.2850),
+    "usque": (1.0634e-4, 1.1239e-4, 0.0123, 0.0129),
+    "usquesd": (1.0820e-4, 1.1460e-4, 0.0124, 0.0131),
+}
+PAPER_TABLE3 = {"usque": (2.0583e-4, 1.1239e-4), "usquesd": (1.8022e-3, 1.8698e-3)}  # deg, dynamic, nominal
+PAPER_CONVERGENCE_S = {"usque": {"dynamic": 50.0, "nominal": 140.0}, "usquesd": {"dynamic": 50.0, "nominal": 160.0}}
+PAPER_PERCENT_THETA = {"dynamic": 0.17, "nominal": 3.63}
+PAPER_WALL_US = {"usque": 20.0 / 160_000 * 1e6, "usquesd": 300.0 / 160_000 * 1e6}
+"""The paper's MATLAB tic-toc: ~20 s and ~300 s for an 800 s run at 200 Hz (160 000 steps)."""
+NAMES = {"discretization": "Discretization", "extrapolation": "Linear extrapolation",
+         "propagation": "Quaternion propagation", "usque": "USQUE filter", "usquesd": "USQUESD filter"}
+REGIMES = ("dynamic", "nominal")
+
+
+def _f(x, digits=4) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    if x == 0:
+        return "0"
+    if abs(x) >= 1e-2 and abs(x) < 1e3:
+        return f"{x:.{digits}g}"
+    return f"{x:.{digits - 1}e}"
+
+
+def _ratio(ours, paper) -> str:
+    if ours is None or paper in (None, 0) or not math.isfinite(ours):
+        return "–"
+    return f"{ours / paper:.3g}"
+
+
+def _far(ours, paper, factor=2.0) -> bool:
+    return ours is not None and paper and math.isfinite(ours) and not (paper / factor <= ours <= paper * factor)
+
+
+EXPLAIN = {
+    "discretization": (
+        "Discretization holds the last ADCS attitude for 1 s, so its error is the rotation of one ADCS "
+        "interval: it scales with the body rate of *our* plant's trajectory (detumbling from "
+        "[0.22, 0.24, 0.24] rad/s in the dynamic regime, the Eq. 4 pointing loop in the nominal one), "
+        "which is not the paper's Simulink trajectory; the RMSE over 200–800 s follows how fast our "
+        "controller damps the rates."),
+    "extrapolation": (
+        "Linear extrapolation continues the change between the last two ADCS updates; its error depends on "
+        "how much the rate changes within 2 s, i.e. on our plant's trajectory (see discretization), and on "
+        "the reading of the paper's ambiguous wording (stated in the EstimatorExtrapolation readme)."),
+    "propagation": (
+        "Gyro propagation integrates the LCT gyro over at most 1 s from the ADCS attitude: its error is the "
+        "gyro's angle random walk over one interval. The simulated IAM-20380 (0.01 °/s/√Hz, 0.141 °/s per "
+        "200 Hz sample) gives about 0.01° after 1 s (shared/NOTES.md), whatever the regime; the paper's "
+        "0.29° in the nominal regime is 30 times what its own sensor data allow, and its dynamic 0.033° is "
+        "closer. Our propagation error is therefore nearly the same in both regimes."),
+    "usque": (
+        "With 1 Hz resets the filters can only improve on gyro propagation inside each 1 s interval, using "
+        "a magnetometer that cannot observe the rotation about the field: with the paper's Table 2 tuning the "
+        "filter believes a gyro about 100 times quieter than the simulated one (σ_v = 2.06e-6 instead of "
+        "1.75e-4 rad/s^½, shared/NOTES.md) and so mostly follows the gyro. The paper's gap of a factor 20 "
+        "between propagation and the filters in the nominal regime does not follow from the sensors it states; "
+        "see the `consistent` tuning for what a tuning matched to the sensors gives."),
+    "usquesd": (
+        "As for USQUE; USQUESD propagates the rate with Euler's equations and the plant's total torque and "
+        "weighs the gyro as a measurement, so with the paper's σ_gyro (a density used as a per-sample "
+        "standard deviation) it trusts its dynamics more than the gyro."),
+}
+
+
+def table4_md(results: dict, knowledge_suffix: str = "") -> tuple[str, list[str]]:
+    runs = {r: results.get(r + knowledge_suffix) for r in REGIMES}
+    lines = ["| Algorithm | ‖RMSE q_err‖ dyn (ours / paper / ratio) | ‖RMSE q_err‖ nom (ours / paper / ratio) "
+             "| RMSE θ_vect dyn [deg] (ours / paper / ratio) | RMSE θ_vect nom [deg] (ours / paper / ratio) |",
+             "| --- | --- | --- | --- | --- |"]
+    far = []
+    for e in NAMES:
+        cells = []
+        paper = PAPER_TABLE4[e]
+        have = False
+        for metric, off in (("rmse_q_err_norm", 0), ("rmse_theta_deg", 2)):
+            for k, regime in enumerate(REGIMES):
+                r = runs[regime]
+                ours = r.get("table4", {}).get(e, {}).get(metric) if r else None
+                have |= ours is not None
+                p = paper[off + k]
+                cells.append(f"{_f(ours)} / {_f(p)} / {_ratio(ours, p)}")
+                if _far(ours, p):
+                    far.append(e)
+        if have:
+            lines.append(f"| {NAMES[e]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines), sorted(set(far), key=list(NAMES).index)
+
+
+def percent_theta_md(results: dict, suffix: str = "") -> str:
+    lines = ["| Algorithm | %θ dynamic (ours) | %θ nominal (ours) |", "| --- | --- | --- |"]
+    for e in NAMES:
+        vals = []
+        for regime in REGIMES:
+            r = results.get(regime + suffix)
+            vals.append(r.get("table4", {}).get(e, {}).get("percent_theta") if r else None)
+        if any(v is not None for v in vals):
+            lines.append(f"| {NAMES[e]} | {_f(vals[0], 3)} % | {_f(vals[1], 3)} % |")
+    lines.append(f"| paper, USQUE | {PAPER_PERCENT_THETA['dynamic']} % | {PAPER_PERCENT_THETA['nominal']} % |")
+    return "\n".join(lines)
+
+
+def table3_md(results: dict) -> tuple[str, list[str]]:
+    lines = ["| Filter | regime | RMSE θ_δp [deg] ours | paper | ratio | RMSE true θ_vect [deg] ours "
+             "| convergence time [s] ours | paper |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    far = []
+    for f in ("usque", "usquesd"):
+        for k, regime in enumerate(REGIMES):
+            r = results.get(f"convergence_{regime}")
+            row = r.get("table3", {}).get(f) if r else None
+            if not row:
+                continue
+            p = PAPER_TABLE3[f][k]
+            lines.append(f"| {NAMES[f]} | {regime} | {_f(row['rmse_dp_norm_deg'])} | {_f(p)} | "
+                         f"{_ratio(row['rmse_dp_norm_deg'], p)} | {_f(row['rmse_theta_deg'])} | "
+                         f"{_f(row['convergence_time_s'], 3)} | {PAPER_CONVERGENCE_S[f][regime]:.0f} |")
+            if _far(row["rmse_dp_norm_deg"], p):
+                far.append(f)
+    return "\n".join(lines), sorted(set(far))
+
+
+def wall_md(results: dict) -> str:
+    lines = ["| Component | regime | doStep [µs/step] | doStep + get/set [µs/step] | paper (MATLAB) [µs/step] |",
+             "| --- | --- | --- | --- | --- |"]
+    for regime in REGIMES:
+        r = results.get(regime)
+        if not r or "timing" not in r:
+            continue
+        for name, w in r["timing"]["wall_per_step_us"].items():
+            p = PAPER_WALL_US.get(name)
+            lines.append(f"| {name} | {regime} | {w['do_step_us']:.1f} | {w['total_us']:.1f} | "
+                         (f"{p:.0f}" if p else "–") + " |")
+    return "\n".join(lines)
+
+
+def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
+    out_dir = Path(out_dir)
+    fig_dir = out_dir / "figures"
+    parts = ["# Attitude estimation for the LCT: co-simulation results beside the paper's",
+             "",
+             "Garbagnati, Rüddenklau, Schmidt, *Augmenting Attitude Knowledge for Optical Communication "
+             "Terminals on CubeSats by Kalman Filter Based Estimation* (SSC25-RAVIII-06), reproduced with the "
+             "CubeSatPlant FMU and the five estimator FMUs co-simulated from `ssp/SystemStructure.ssd`.",
+             "", "## Set-up", ""]
+    for k, v in setup.items():
+        parts.append(f"- **{k}**: {v}")
+    failed = {n: r for n, r in results.items() if r.get("status") != "ok"}
+    if failed:
+        parts += ["", "## Failed runs", ""]
+        for n, r in failed.items():
+            parts.append(f"- `{n}`: {r.get('error')}")
+    t4, far4 = table4_md(results)
+    parts += ["", "## Table 4: errors with 1 Hz resets, ADCS sending the truth (the paper's set-up)", "",
+              f"RMSE over t ≥ {setup.get('evaluation window', '200 s')}; ratio = ours / paper's.", "", t4, ""]
+    if far4:
+        parts += ["Where ours differ from the paper's by more than a factor of two:", ""]
+        parts += [f"- **{NAMES[e]}**: {EXPLAIN[e]}" for e in far4]
+        parts.append("")
+    parts += ["### Eq. 27: each algorithm's RMSE θ_vect as a percentage of discretization's", "",
+              percent_theta_md(results), ""]
+    if any(k.endswith("_determined") for k in results):
+        t4d, _ = table4_md(results, "_determined")
+        parts += ["## Table 4 with `adcs_knowledge = determined` (the ADCS sends its own Wahba-determined "
+                  "attitude)", "",
+                  "The truth is still the plant's true attitude; the filters take 0.1° as their attitude "
+                  "uncertainty at a reset. Ratios are to the paper's Table 4 (which used the truth).", "", t4d, "",
+                  percent_theta_md(results, "_determined"), ""]
+    t3, far3 = table3_md(results)
+    parts += ["## Table 3: runs without reset (convergence study)", "",
+              "θ_δp = ‖δp‖ (Eq. 24, the filters' `dp_norm`), and the true error of the same runs. Convergence "
+              "time: the earliest time after which the 1 s moving RMS of θ_vect stays below twice the RMSE of "
+              "the second half of the run (a reading of the paper's Figure 9).", "", t3, ""]
+    if far3:
+        parts += ["Where ours differ from the paper's by more than a factor of two: ‖δp‖ is the size of each "
+                  "measurement update, not the attitude error; it scales with the gain the tuning gives the "
+                  "magnetometer and with the step's innovation, so it depends on the tuning (Table 2 vs the "
+                  "sensors) more than on the filter. The true error column is the one to compare filters by.", ""]
+    parts += ["## Computational cost per step (measured inside the runs)", "", wall_md(results), "",
+              "The paper's MATLAB figures are its tic-toc totals (~20 s and ~300 s for 800 s at 200 Hz) per "
+              "step. Ours include the FMI call through pythonfmu (a few µs per call).", ""]
+    figs = [("fig7", "Figure 7: plant angular velocity and quaternions, dynamic regime"),
+            ("fig8", "Figure 8: plant angular velocity and quaternions, nominal regime"),
+            ("fig9", "Figure 9: convergence of USQUE (and USQUESD) without reset, nominal above, dynamic below"),
+            ("fig10", "Figure 10: square roots of the traces of the sub-covariances, nominal, no reset"),
+            ("fig11", "Figure 11: θ_vect of the five algorithms, nominal regime, with zooms"),
+            ("fig12", "Figure 12: θ_vect of the five algorithms, dynamic regime, with zooms")]
+    parts += ["## Figures", ""]
+    for key, caption in figs:
+        p = fig_dir / f"{key}.png"
+        if p.exists():
+            parts += [f"![{caption}](figures/{key}.png)", "", f"*{caption}.*", ""]
+    parts += ["## Files", "", "Per run in `runs/`: `<run>.npz` (every column at 200 Hz), `<run>.csv` (thinned), "
+              "`<run>.json` (what ran, parameters, metrics), `<run>.timing.json` (wall times).", ""]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(parts))
+    return path
+
+
+def table4_text(results: dict, suffix: str = "") -> str:
+    """Table 4 for the terminal."""
+    head = f"{'Algorithm':<24}{'|RMSE q_err| dyn':>18}{'nom':>12}{'RMSE theta dyn':>17}{'nom':>12}   (deg)"
+    lines = [head, "-" * len(head)]
+    for e, name in NAMES.items():
+        vals = []
+        for metric in ("rmse_q_err_norm", "rmse_theta_deg"):
+            for regime in REGIMES:
+                r = results.get(regime + suffix)
+                vals.append(r.get("table4", {}).get(e, {}).get(metric) if r else None)
+        if all(v is None for v in vals):
+            continue
+        lines.append(f"{name:<24}" + "".join(f"{_f(v):>{w}}" for v, w in zip(vals, (18, 12, 17, 12))))
+        p = PAPER_TABLE4[e]
+        lines.append(f"{'  paper':<24}" + "".join(f"{_f(v):>{w}}" for v, w in zip(p, (18, 12, 17, 12))))
+    return "\n".join(lines)
