@@ -1,0 +1,462 @@
+"""The plant's one numba kernel per communication step, over preallocated arrays.
+
+:func:`advance` integrates from the current tick to ``t1`` on the fixed RK4 grid, takes the LCT
+sensor samples at every multiple of ``lct_period``, runs the ADCS (sensors, Wahba, telemetry,
+control) at every multiple of ``adcs_period`` and finally writes the outputs at ``t1``.
+Time is an integer count of microsecond ticks (ICD). Index constants below lay out the packed
+parameter (``pf``, ``pi``), state (``aux``, ``ist``) and output (``out``) arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lct_common.attitude import align_hemisphere, attitude_matrix, quat_from_matrix, quat_propagate
+from lct_common.jit import njit
+from plant_src.adcs import bdot_dipole, pointing_error, pointing_law, wahba_svd, wheel_torques
+from plant_src.dynamics import rk4_step
+from plant_src.environment import igrf_interp, in_eclipse, sun_position
+from plant_src.orbit import lvlh_matrix, orbit_rv
+from plant_src.sensors import gyro_sample, magn_sample, noisy_direction
+from plant_src.torques import drag_torque, gravity_gradient, magnetic_torque, srp_torque
+
+TICK = 1e-6
+"""Seconds per tick."""
+
+# ---- float parameters pf -----------------------------------------------------------------------
+(
+    F_A,
+    F_N,
+    F_U0,
+    F_MU,
+    F_JD0,
+    F_GMST0,
+    F_WE,
+    F_RHO,
+    F_CD,
+    F_PSUN,
+    F_MMAX,
+    F_KBDOT,
+    F_K1,
+    F_K2,
+    F_KRD,
+    F_TAUMAX,
+    F_HMAX,
+    F_TAUNOISE,
+    F_SUNSIG,
+    F_MAGASIG,
+    F_HORSIG,
+    F_HORFOV,
+    F_STARSIG,
+    F_STARSEP,
+    F_STARRATE,
+    F_STARSUN,
+    F_STAREARTH,
+    F_GYRASIG,
+    F_MAGNSIG,
+    F_MAGNRES,
+    F_MAGNRANGE,
+    F_GCNT,
+    F_GMAX,
+    F_GSIG,
+    F_IGRFDT,
+    F_JW,
+) = range(36)
+N_PF = 36
+# ---- int parameters pi ---------------------------------------------------------------------------
+I_MODE, I_GAINFORM, I_KNOW, I_DIST, I_LCT, I_ADCS, I_SUB, I_NSURF = range(8)
+N_PI = 8
+# ---- int state ist -------------------------------------------------------------------------------
+S_T, S_COUNT, S_RL, S_RA, S_BPREV = range(5)
+N_IST = 5
+# ---- float state aux -----------------------------------------------------------------------------
+A_TAU = 0  # wheel motor torques (4)
+A_MTQ = 4  # magnetorquer dipole (3)
+A_QDET = 7  # determined attitude (4)
+A_WDET = 11  # determined rate (3)
+A_BPREV = 14  # previous ADCS magnetometer sample, B (3)
+A_WLPREV = 17  # true LCT-frame rate at the previous LCT sample (3)
+A_NPREV = 20  # gyro noise held since the previous LCT sample (3)
+A_GYRO = 23  # gyro output (3)
+A_MAGN = 26  # magnetometer output (3)
+A_QADCS = 29  # telemetry attitude (4)
+A_WADCS = 33  # telemetry rate (3)
+N_AUX = 36
+# ---- packed float state fs = [x (11) | aux | xg (3x4) | RK4 work (5x11)] -----------------------------
+FS_X = 0
+FS_AUX = 11
+FS_XG = FS_AUX + N_AUX
+FS_WORK = FS_XG + 12
+N_FS = FS_WORK + 55
+# ---- packed constants fc ---------------------------------------------------------------------------
+C_I, C_IINV, C_W, C_WPINV, C_PQ, C_MRES, C_PHI, C_G0, C_G1, C_GN, C_GBL, C_GBA, C_SURF = (
+    0,
+    9,
+    18,
+    30,
+    42,
+    48,
+    51,
+    67,
+    71,
+    75,
+    79,
+    82,
+    85,
+)
+# ---- outputs out -----------------------------------------------------------------------------------
+O_Q, O_W, O_QADCS, O_WADCS, O_GYRO, O_MAGN, O_BREF, O_TORQUE, O_EPS = 0, 4, 7, 11, 14, 17, 20, 23, 26
+O_QDET, O_WDET, O_HW, O_TAUW, O_MTQ, O_RN, O_ECL, O_WSPD, O_TEXT = 29, 33, 36, 40, 44, 47, 50, 51, 55
+N_OUT = 58
+N_RND_LCT = 6
+N_RND_ADCS = 22
+
+
+@njit
+def mv3(a, v):
+    """3x3 matrix times 3-vector without BLAS (numba's @ calls BLAS: slow for tiny sizes)."""
+    out = np.empty(3)
+    for r in range(3):
+        out[r] = a[r, 0] * v[0] + a[r, 1] * v[1] + a[r, 2] * v[2]
+    return out
+
+
+@njit
+def mv_n(a, v):
+    """(3, n) matrix times n-vector without BLAS."""
+    out = np.zeros(3)
+    for c in range(a.shape[1]):
+        for r in range(3):
+            out[r] += a[r, c] * v[c]
+    return out
+
+
+@njit
+def mm3t(a, b):
+    """a @ b.T for 3x3 matrices without BLAS."""
+    out = np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            out[r, c] = a[r, 0] * b[c, 0] + a[r, 1] * b[c, 1] + a[r, 2] * b[c, 2]
+    return out
+
+
+@njit
+def _env(t_s, pf, pq, igrf, r_n, v_n, b_n):
+    orbit_rv(t_s, pf[F_A], pf[F_N], pf[F_U0], pq, r_n, v_n)
+    igrf_interp(igrf, pf[F_IGRFDT], t_s, b_n)
+    return sun_position(pf[F_JD0] + t_s / 86400.0)
+
+
+@njit
+def _slow_torques(x, t_s, pf, pq, surfaces, r_n, v_n, sun_n, eclipse, out):
+    """SRP + drag torque (B frame) at the state ``x``."""
+    a = attitude_matrix(x[:4])
+    sn = math.sqrt(sun_n[0] ** 2 + sun_n[1] ** 2 + sun_n[2] ** 2)
+    dsx = sun_n[0] - r_n[0]
+    dsy = sun_n[1] - r_n[1]
+    dsz = sun_n[2] - r_n[2]
+    d = math.sqrt(dsx * dsx + dsy * dsy + dsz * dsz)
+    s_unit = np.array([dsx / d, dsy / d, dsz / d])
+    s_b = mv3(a, s_unit)
+    p = 0.0 if eclipse else pf[F_PSUN] * (1.495978707e11 / d) ** 2
+    _ = sn
+    we = pf[F_WE]
+    v_rel = np.array([v_n[0] + we * r_n[1], v_n[1] - we * r_n[0], v_n[2]])
+    t1 = srp_torque(s_b, p, surfaces)
+    t2 = drag_torque(mv3(a, v_rel), pf[F_RHO], pf[F_CD], surfaces)
+    for c in range(3):
+        out[c] = t1[c] + t2[c]
+
+
+@njit
+def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
+    """Advance the plant from tick ``ist[S_T]`` to tick ``t1`` and write the outputs at ``t1``.
+
+    ``fs``: packed float state (FS_*), ``fc``: packed constants (C_*), ``pf``/``pi``: parameters.
+    """
+    x = fs[FS_X : FS_X + 11]
+    aux = fs[FS_AUX : FS_AUX + N_AUX]
+    xg = fs[FS_XG : FS_XG + 12].reshape((3, 4))
+    work = fs[FS_WORK : FS_WORK + 55].reshape((5, 11))
+    inertia = fc[C_I : C_I + 9].reshape((3, 3))
+    inertia_inv = fc[C_IINV : C_IINV + 9].reshape((3, 3))
+    w_axes = fc[C_W : C_W + 12].reshape((3, 4))
+    w_pinv = fc[C_WPINV : C_WPINV + 12].reshape((4, 3))
+    pq = fc[C_PQ : C_PQ + 6].reshape((2, 3))
+    m_res = fc[C_MRES : C_MRES + 3]
+    phi = fc[C_PHI : C_PHI + 16].reshape((4, 4))
+    g0 = fc[C_G0 : C_G0 + 4]
+    g1 = fc[C_G1 : C_G1 + 4]
+    gn = fc[C_GN : C_GN + 4]
+    gyro_bias_l = fc[C_GBL : C_GBL + 3]
+    gyro_bias_adcs = fc[C_GBA : C_GBA + 3]
+    surfaces = fc[C_SURF : C_SURF + 9 * pi[I_NSURF]].reshape((pi[I_NSURF], 9))
+    t = ist[S_T]
+    sub = pi[I_SUB]
+    lct = pi[I_LCT]
+    adcs = pi[I_ADCS]
+    dist = pi[I_DIST] != 0
+    mode = pi[I_MODE]
+    mu_gg = pf[F_MU] if dist else 0.0
+    with_env = dist or mode == 2
+    r_n = np.empty(3)
+    v_n = np.empty(3)
+    b_n = np.empty(3)
+    tau_slow = np.zeros(3)
+    m_dip = np.empty(3)
+    while t < t1:
+        t_next = (t // sub + 1) * sub
+        if t_next > t1:
+            t_next = t1
+        t_s = t * TICK
+        sun_n = _env(t_s, pf, pq, igrf, r_n, v_n, b_n)
+        if dist:
+            ecl = in_eclipse(r_n, sun_n)
+            _slow_torques(x, t_s, pf, pq, surfaces, r_n, v_n, sun_n, ecl, tau_slow)
+        for c in range(3):
+            m_dip[c] = aux[A_MTQ + c] + (m_res[c] if dist else 0.0)
+        rk4_step(
+            x,
+            (t_next - t) * TICK,
+            inertia,
+            inertia_inv,
+            w_axes,
+            aux[A_TAU : A_TAU + 4],
+            tau_slow,
+            m_dip,
+            r_n,
+            b_n,
+            mu_gg,
+            with_env,
+            work,
+        )
+        t = t_next
+        if t % lct == 0:
+            do_lct(x, t * TICK, pf, pq, igrf, phi, g0, g1, gn, gyro_bias_l, aux, xg, ist, rnd_lct)
+        if t % adcs == 0:
+            do_adcs(
+                x, t * TICK, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, aux, ist, rnd_adcs
+            )
+    ist[S_T] = t
+    write_outputs(x, t * TICK, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out)
+
+
+@njit
+def do_lct(x, t_s, pf, pq, igrf, phi, g0, g1, gn, gyro_bias_l, aux, xg, ist, rnd_lct):
+    """LCT gyroscope and magnetometer samples at ``t_s`` (paper Table 1, Eq. 5)."""
+    j = ist[S_RL]
+    ist[S_RL] = j + 1
+    w_l = np.empty(3)
+    w_l[0] = -x[4] + gyro_bias_l[0]  # R_LCT<-B = diag(-1, -1, 1)
+    w_l[1] = -x[5] + gyro_bias_l[1]
+    w_l[2] = x[6] + gyro_bias_l[2]
+    g_out = np.empty(3)
+    gyro_sample(
+        xg,
+        aux[A_WLPREV : A_WLPREV + 3],
+        w_l,
+        aux[A_NPREV : A_NPREV + 3],
+        phi,
+        g0,
+        g1,
+        gn,
+        pf[F_GMAX],
+        pf[F_GCNT],
+        g_out,
+    )
+    for c in range(3):
+        aux[A_GYRO + c] = g_out[c]
+        aux[A_WLPREV + c] = w_l[c]
+        aux[A_NPREV + c] = pf[F_GSIG] * rnd_lct[j, c]
+    b_n = np.empty(3)
+    igrf_interp(igrf, pf[F_IGRFDT], t_s, b_n)
+    b_b = mv3(attitude_matrix(x[:4]), b_n)
+    b_l = np.array([-b_b[0], -b_b[1], b_b[2]])
+    m_out = np.empty(3)
+    magn_sample(b_l, rnd_lct[j, 3:6], pf[F_MAGNSIG], pf[F_MAGNRES], pf[F_MAGNRANGE], m_out)
+    for c in range(3):
+        aux[A_MAGN + c] = m_out[c]
+
+
+@njit
+def _angle(u, v):
+    nu = math.sqrt(u @ u)
+    nv = math.sqrt(v @ v)
+    c = (u @ v) / (nu * nv)
+    return math.acos(min(1.0, max(-1.0, c)))
+
+
+@njit
+def do_adcs(x, t_s, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, aux, ist, rnd_adcs):
+    """One ADCS cycle at ``t_s``: sensors, Wahba determination, telemetry, control commands."""
+    j = ist[S_RA]
+    ist[S_RA] = j + 1
+    rn = rnd_adcs[j]
+    q = x[:4].copy()
+    w = x[4:7].copy()
+    a_true = attitude_matrix(q)
+    r_n = np.empty(3)
+    v_n = np.empty(3)
+    b_n = np.empty(3)
+    sun_n = _env(t_s, pf, pq, igrf, r_n, v_n, b_n)
+    ecl = in_eclipse(r_n, sun_n)
+    bb = np.zeros((5, 3))
+    rr = np.zeros((5, 3))
+    ww = np.zeros(5)
+    k = 0
+    # sun sensor (off in eclipse)
+    s_rel = sun_n - r_n
+    s_unit = s_rel / math.sqrt(s_rel @ s_rel)
+    if not ecl:
+        bb[k] = noisy_direction(a_true @ s_unit, pf[F_SUNSIG], rn[0:3])
+        rr[k] = s_unit
+        ww[k] = 1.0 / pf[F_SUNSIG] ** 2
+        k += 1
+    # ADCS magnetometer (also the B-dot input)
+    b_b = a_true @ b_n
+    b_meas = np.empty(3)
+    for c in range(3):
+        b_meas[c] = b_b[c] + pf[F_MAGASIG] * rn[3 + c]
+    bnorm = math.sqrt(b_n @ b_n)
+    bb[k] = b_meas / math.sqrt(b_meas @ b_meas)
+    rr[k] = b_n / bnorm
+    ww[k] = (bnorm / pf[F_MAGASIG]) ** 2
+    k += 1
+    # horizon sensor: nadir direction, field of view about +Z_B
+    nadir_n = -r_n / math.sqrt(r_n @ r_n)
+    nadir_b = a_true @ nadir_n
+    if nadir_b[2] > math.cos(pf[F_HORFOV]):
+        bb[k] = noisy_direction(nadir_b, pf[F_HORSIG], rn[6:9])
+        rr[k] = nadir_n
+        ww[k] = 1.0 / pf[F_HORSIG] ** 2
+        k += 1
+    # star tracker along +Y_B: two star directions in its field, when not blinded and not too fast
+    bore_n = a_true[1, :].copy()
+    wn = math.sqrt(w @ w)
+    ok_st = wn < pf[F_STARRATE] and _angle(bore_n, nadir_n) > pf[F_STAREARTH]
+    if ok_st and not ecl and _angle(bore_n, s_unit) < pf[F_STARSUN]:
+        ok_st = False
+    if ok_st:
+        sd = math.sin(pf[F_STARSEP])
+        cd = math.cos(pf[F_STARSEP])
+        e1 = np.array([sd, cd, 0.0])
+        e2 = np.array([0.0, cd, sd])
+        bb[k] = noisy_direction(e1, pf[F_STARSIG], rn[9:12])
+        rr[k] = a_true.T @ e1
+        ww[k] = 1.0 / pf[F_STARSIG] ** 2
+        k += 1
+        bb[k] = noisy_direction(e2, pf[F_STARSIG], rn[12:15])
+        rr[k] = a_true.T @ e2
+        ww[k] = 1.0 / pf[F_STARSIG] ** 2
+        k += 1
+    period = pi[I_ADCS] * TICK
+    q_prev = aux[A_QDET : A_QDET + 4].copy()
+    a_det, ok = wahba_svd(bb, rr, ww, k)
+    if ok:
+        q_det = align_hemisphere(quat_from_matrix(a_det), q_prev)
+    else:
+        q_det = quat_propagate(q_prev, aux[A_WDET : A_WDET + 3].copy(), period)
+        a_det = attitude_matrix(q_det)
+    for c in range(4):
+        aux[A_QDET + c] = q_det[c]
+    w_det = np.empty(3)
+    for c in range(3):
+        w_det[c] = w[c] + gyro_bias_adcs[c] + pf[F_GYRASIG] * rn[15 + c]
+        aux[A_WDET + c] = w_det[c]
+    # telemetry to the LCT
+    if pi[I_KNOW] == 0:
+        for c in range(4):
+            aux[A_QADCS + c] = q[c]
+        for c in range(3):
+            aux[A_WADCS + c] = w[c]
+    else:
+        for c in range(4):
+            aux[A_QADCS + c] = q_det[c]
+        for c in range(3):
+            aux[A_WADCS + c] = w_det[c]
+    ist[S_COUNT] += 1
+    # control
+    mode = pi[I_MODE]
+    h_w = x[7:11].copy()
+    if mode == 1:
+        a_ln = lvlh_matrix(r_n, v_n)
+        u = pointing_law(a_det, w_det, a_ln, pf[F_N], inertia, pf[F_K1], pf[F_K2], pi[I_GAINFORM])
+        tau = wheel_torques(
+            u, w_det, h_w, w_axes, w_pinv, pf[F_TAUMAX], pf[F_HMAX], period, rn[18:22], pf[F_TAUNOISE]
+        )
+        for c in range(4):
+            aux[A_TAU + c] = tau[c]
+        for c in range(3):
+            aux[A_MTQ + c] = 0.0
+    elif mode == 2:
+        if ist[S_BPREV] != 0:
+            m = bdot_dipole(b_meas, aux[A_BPREV : A_BPREV + 3], period, pf[F_KBDOT], pf[F_MMAX])
+        else:
+            m = np.zeros(3)
+        ist[S_BPREV] = 1
+        for c in range(3):
+            aux[A_BPREV + c] = b_meas[c]
+            aux[A_MTQ + c] = m[c]
+        u = -pf[F_KRD] * (inertia @ w_det)
+        tau = wheel_torques(
+            u, w_det, h_w, w_axes, w_pinv, pf[F_TAUMAX], pf[F_HMAX], period, rn[18:22], pf[F_TAUNOISE]
+        )
+        for c in range(4):
+            aux[A_TAU + c] = tau[c]
+    else:
+        for c in range(4):
+            aux[A_TAU + c] = 0.0
+        for c in range(3):
+            aux[A_MTQ + c] = 0.0
+
+
+@njit
+def write_outputs(x, t_s, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out):
+    """All outputs at ``t_s`` (state ``x`` at that time)."""
+    r_n = np.empty(3)
+    v_n = np.empty(3)
+    b_n = np.empty(3)
+    sun_n = _env(t_s, pf, pq, igrf, r_n, v_n, b_n)
+    ecl = in_eclipse(r_n, sun_n)
+    dist = pi[I_DIST] != 0
+    a = attitude_matrix(x[:4])
+    tau_ext = np.zeros(3)
+    if dist:
+        _slow_torques(x, t_s, pf, pq, surfaces, r_n, v_n, sun_n, ecl, tau_ext)
+        tau_ext += gravity_gradient(mv3(a, r_n), inertia, pf[F_MU])
+    m = aux[A_MTQ : A_MTQ + 3].copy()
+    if dist:
+        m += m_res
+    if dist or pi[I_MODE] == 2:
+        tau_ext += magnetic_torque(m, mv3(a, b_n))
+    w = x[4:7]
+    hb = mv_n(w_axes, x[7:11])
+    wt = mv_n(w_axes, aux[A_TAU : A_TAU + 4])
+    for c in range(4):
+        out[O_Q + c] = x[c]
+        out[O_QADCS + c] = aux[A_QADCS + c]
+        out[O_QDET + c] = aux[A_QDET + c]
+        out[O_HW + c] = x[7 + c]
+        out[O_TAUW + c] = aux[A_TAU + c]
+        out[O_WSPD + c] = x[7 + c] / pf[F_JW] - (
+            w_axes[0, c] * w[0] + w_axes[1, c] * w[1] + w_axes[2, c] * w[2]
+        )
+    out[O_TORQUE + 0] = tau_ext[0] - wt[0] - (w[1] * hb[2] - w[2] * hb[1])
+    out[O_TORQUE + 1] = tau_ext[1] - wt[1] - (w[2] * hb[0] - w[0] * hb[2])
+    out[O_TORQUE + 2] = tau_ext[2] - wt[2] - (w[0] * hb[1] - w[1] * hb[0])
+    eps = pointing_error(a, lvlh_matrix(r_n, v_n))
+    for c in range(3):
+        out[O_W + c] = x[4 + c]
+        out[O_WADCS + c] = aux[A_WADCS + c]
+        out[O_GYRO + c] = aux[A_GYRO + c]
+        out[O_MAGN + c] = aux[A_MAGN + c]
+        out[O_BREF + c] = b_n[c]
+        out[O_EPS + c] = eps[c]
+        out[O_WDET + c] = aux[A_WDET + c]
+        out[O_MTQ + c] = aux[A_MTQ + c]
+        out[O_RN + c] = r_n[c]
+        out[O_TEXT + c] = tau_ext[c]
+    out[O_ECL] = 1.0 if ecl else 0.0

@@ -1,0 +1,237 @@
+"""Every parameter of the CubeSat plant, with the paper's value (or a stated CubeSat part) as default.
+
+Units are SI and written in each field's ``metadata["unit"]``; ``metadata["doc"]`` is the
+description that also becomes the FMU variable's description. Sources:
+
+- spacecraft, orbit, controller gains, LCT sensors: the paper (Garbagnati et al., SSC25),
+  section "Satellite and LCT models" and Table 1;
+- ADCS sensors and actuators: classes of real CubeSat parts (stated per field) where the
+  paper only names the sensor;
+- environment: Vallado, *Fundamentals of Astrodynamics and Applications*, 4th ed. (exponential
+  atmosphere, Table 8-4; Sun almanac, Alg. 29), Wertz, *Spacecraft Attitude Determination and
+  Control* (surface force model).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+MU_EARTH = 3.986004418e14
+"""Earth's gravitational parameter, m^3/s^2 (WGS-84 / EGM-96)."""
+R_EARTH = 6378137.0
+"""Earth's equatorial radius, m (WGS-84)."""
+OMEGA_EARTH = 7.2921158553e-5
+"""Earth's rotation rate, rad/s."""
+P_SUN_1AU = 4.56e-6
+"""Solar radiation pressure at 1 AU on a perfect absorber, N/m^2 (1367 W/m^2 / c)."""
+AU = 1.495978707e11
+"""Astronomical unit, m."""
+
+
+def _p(default, unit, doc, kind="real"):
+    if isinstance(default, (list, tuple)):
+        return field(default_factory=lambda: list(default), metadata={"unit": unit, "doc": doc, "kind": kind})
+    return field(default=default, metadata={"unit": unit, "doc": doc, "kind": kind})
+
+
+@dataclass
+class PlantParams:
+    """Parameters of :class:`plant_src.plant.CubeSatPlant` (see the module docstring)."""
+
+    # -- ICD parameters -----------------------------------------------------------------------
+    q0: list = _p([0.0, 0.0, 0.0, 1.0], "-", "initial attitude q_BN, scalar-last")
+    omega0: list = _p([0.01, 0.01, 0.01], "rad/s", "initial body rate, B frame")
+    seed: int = _p(1, "-", "seed of every random number in the plant", "int")
+    adcs_knowledge: int = _p(
+        0,
+        "-",
+        "q_adcs/omega_adcs carry 0 = true state sampled at the ADCS update "
+        "(paper), 1 = the ADCS's determined attitude and rate",
+        "int",
+    )
+    control_mode: int = _p(
+        1,
+        "-",
+        "0 = no control, 1 = reaction-wheel pointing law (Eq. 4), "
+        "2 = detumbling (B-dot + wheel rate damping)",
+        "int",
+    )
+    disturbances: bool = _p(True, "-", "environmental torques on/off", "bool")
+    adcs_period: float = _p(1.0, "s", "ADCS period (determination, control, telemetry)")
+    lct_period: float = _p(0.005, "s", "LCT sensor sampling period")
+
+    # -- integration -------------------------------------------------------------------------------
+    n_substeps: int = _p(
+        2, "-", "RK4 substeps per LCT period (integration step = lct_period/n_substeps)", "int"
+    )
+
+    # -- spacecraft (paper: 8 kg 6U box, uniform mass) --------------------------------------------
+    mass: float = _p(8.0, "kg", "spacecraft mass")
+    size_x: float = _p(0.1, "m", "box size along X_B")
+    size_y: float = _p(0.2, "m", "box size along Y_B")
+    size_z: float = _p(0.3, "m", "box size along Z_B")
+    r_cm: list = _p(
+        [0.0, 0.0, 0.0],
+        "m",
+        "centre of mass offset from the box centre, B frame "
+        "(paper: uniform mass, so zero; a non-zero offset makes drag and SRP torques grow)",
+    )
+    panel_z: float = _p(0.05, "m", "Z_B position of the centre of each stowed 1Ux2U panel on the +-Y faces")
+    panel_cs: float = _p(0.05, "-", "solar-cell panel specular reflectivity")
+    panel_cd: float = _p(0.05, "-", "solar-cell panel diffuse reflectivity")
+    bus_cs: float = _p(0.3, "-", "bus surface specular reflectivity (aluminium/anodised)")
+    bus_cd: float = _p(0.2, "-", "bus surface diffuse reflectivity")
+    drag_cd: float = _p(2.2, "-", "drag coefficient of each surface")
+    m_residual: list = _p(
+        [2.0e-3, -3.0e-3, 4.0e-3],
+        "A.m^2",
+        "residual magnetic dipole, B frame (6U CubeSats: 1e-3..1e-2 A.m^2)",
+    )
+
+    # -- orbit (paper: circular, 522.17 km; sun-synchronous) --------------------------------------
+    altitude: float = _p(522.17e3, "m", "circular orbit altitude above R_E = 6378.137 km")
+    inclination: float = _p(math.radians(97.5), "rad", "orbit inclination (sun-synchronous)")
+    raan: float = _p(math.radians(30.0), "rad", "right ascension of the ascending node at epoch")
+    arg_lat0: float = _p(0.0, "rad", "argument of latitude at epoch")
+    epoch_jd: float = _p(
+        2460857.5, "d", "epoch, Julian date UTC (default 2025-06-30 00:00 UTC, inside IGRF-14)"
+    )
+    igrf_dt: float = _p(10.0, "s", "time step of the IGRF grid along the orbit (cubic interpolation)")
+
+    # -- reaction wheels: 4 in a pyramid; part class: 6U CubeSat wheel, 20 mN.m.s / 2 mN.m ----------
+    rw_beta: float = _p(
+        math.atan(1.0 / math.sqrt(2.0)),
+        "rad",
+        "pyramid elevation of the wheel axes (35.26 deg: equal capacity along the three body axes)",
+    )
+    rw_h_max: float = _p(0.020, "N.m.s", "wheel momentum limit (per wheel)")
+    rw_tau_max: float = _p(0.002, "N.m", "wheel motor torque limit (per wheel)")
+    rw_inertia: float = _p(1.2e-5, "kg.m^2", "wheel rotor axial inertia (for the wheel speed output)")
+    rw_tau_noise: float = _p(
+        5.0e-6,
+        "N.m",
+        "wheel torque error, 1 sigma per wheel and control period "
+        "(speed-loop error and torque ripple of small wheels)",
+    )
+
+    # -- magnetorquers: 3 along the body axes; part class: CubeSat torque rod/air coil 0.2 A.m^2 ----
+    mtq_m_max: float = _p(0.2, "A.m^2", "magnetorquer dipole limit (per axis)")
+    k_bdot: float = _p(2.0e4, "A.m^2.s/T", "B-dot gain: m = -k_bdot dB/dt (then saturated)")
+
+    # -- control (paper Eq. 4) ----------------------------------------------------------------------
+    k1: float = _p(0.08, "1/s (gain_form 1) or N.m.s (gain_form 0)", "rate gain k1 of Eq. 4")
+    k2: float = _p(0.0065, "1/s^2 (gain_form 1) or N.m (gain_form 0)", "attitude gain k2 of Eq. 4")
+    gain_form: int = _p(
+        1,
+        "-",
+        "Eq. 4 gains: 0 = literal torques (unstable on Z at 1 Hz), "
+        "1 = multiplied by the inertia matrix, u = I(-k1 w_e - k2 (Ae^T-Ae)^v) + w x Iw",
+        "int",
+    )
+    k_rate_damp: float = _p(0.1, "1/s", "wheel rate-damping gain of the detumbling mode, u = -k I w")
+
+    # -- ADCS sensors -------------------------------------------------------------------------------
+    sun_sigma: float = _p(
+        math.radians(0.1),
+        "rad",
+        "fine sun sensor noise, 1 sigma per axis (CubeSat fine sun sensor class, ~0.1 deg)",
+    )
+    adcs_mag_sigma: float = _p(
+        50e-9, "T", "ADCS magnetometer noise, 1 sigma per axis (CubeSat MEMS/AMR class)"
+    )
+    horizon_sigma: float = _p(
+        math.radians(0.2),
+        "rad",
+        "horizon (IR Earth) sensor nadir noise, 1 sigma per axis (CubeSat horizon sensor class, ~0.2 deg)",
+    )
+    horizon_fov: float = _p(math.radians(60.0), "rad", "horizon sensor field half-angle about +Z_B")
+    star_sigma: float = _p(
+        30.0 / 3600.0 * math.pi / 180.0,
+        "rad",
+        "star tracker noise per star direction, 1 sigma per axis (nano star tracker class, 10..30 arcsec)",
+    )
+    star_sep: float = _p(
+        math.radians(8.0), "rad", "angle of the two modelled star directions from the boresight +Y_B"
+    )
+    star_rate_max: float = _p(math.radians(1.0), "rad/s", "star tracker available below this body rate")
+    star_sun_excl: float = _p(math.radians(40.0), "rad", "star tracker sun exclusion half-angle")
+    star_earth_excl: float = _p(math.radians(80.0), "rad", "star tracker Earth (nadir) exclusion half-angle")
+    adcs_gyro_sigma: float = _p(
+        math.radians(0.005),
+        "rad/s",
+        "ADCS gyro rate noise, 1 sigma per 1 s sample (navigation-grade MEMS, ~0.005 deg/s/sqrt(Hz))",
+    )
+    adcs_gyro_bias_sigma: float = _p(
+        math.radians(1.0 / 3600.0),
+        "rad/s",
+        "ADCS gyro residual bias, 1 sigma per axis (drawn once at start; ~1 deg/h after calibration)",
+    )
+
+    # -- LCT gyroscope IAM-20380 (paper Table 1) ------------------------------------------------------
+    gyro_wn: float = _p(2.0 * math.pi * 1000.0, "rad/s", "gyro sensor dynamics natural frequency")
+    gyro_zeta: float = _p(math.sqrt(2.0) / 2.0, "-", "gyro sensor dynamics damping")
+    gyro_noise_density: float = _p(math.radians(0.01), "rad/s/sqrt(Hz)", "gyro rate noise density")
+    gyro_lsb_per_dps: float = _p(131.0, "LSB/(deg/s)", "gyro sensitivity")
+    gyro_lpf_hz: float = _p(177.0, "Hz", "gyro digital low-pass cutoff")
+    gyro_lpf_zeta: float = _p(math.sqrt(2.0) / 2.0, "-", "gyro low-pass damping")
+    gyro_bits: int = _p(16, "-", "gyro output word length (saturation at +-2^(bits-1) counts)", "int")
+    gyro_bias: list = _p([0.0, 0.0, 0.0], "rad/s", "LCT gyro bias, LCT frame (paper: calibrated, zero)")
+
+    # -- LCT magnetometer RM-3100 (paper Table 1) ---------------------------------------------------
+    magn_sigma: float = _p(20e-9, "T", "magnetometer noise, 1 sigma per axis and sample")
+    magn_resolution: float = _p(26e-9, "T", "magnetometer quantisation step (Table 1 'sensitivity')")
+    magn_range: float = _p(800e-6, "T", "magnetometer saturation (+- per axis)")
+
+    # ---------------------------------------------------------------------------------------------
+    @property
+    def inertia(self) -> np.ndarray:
+        """Uniform box: I = m/12 diag(y^2 + z^2, x^2 + z^2, x^2 + y^2), kg.m^2."""
+        x, y, z, m = self.size_x, self.size_y, self.size_z, self.mass
+        return np.diag([m * (y * y + z * z) / 12.0, m * (x * x + z * z) / 12.0, m * (x * x + y * y) / 12.0])
+
+    @property
+    def semi_major_axis(self) -> float:
+        return R_EARTH + self.altitude
+
+    @property
+    def mean_motion(self) -> float:
+        return math.sqrt(MU_EARTH / self.semi_major_axis**3)
+
+    def wheel_axes(self) -> np.ndarray:
+        """Columns are the wheel spin axes, B frame: w_i = [cb cos a_i, cb sin a_i, sb], a_i = 45 + 90 i deg."""
+        b = self.rw_beta
+        a = np.radians(45.0 + 90.0 * np.arange(4))
+        return np.vstack([math.cos(b) * np.cos(a), math.cos(b) * np.sin(a), np.full(4, math.sin(b))])
+
+    def surfaces(self) -> np.ndarray:
+        """Surface model rows [n_B(3), centre_B(3) relative to the centre of mass, area, c_spec, c_diff].
+
+        The six box faces; each +-Y face (an X-Z surface) is split into the stowed 1Ux2U solar
+        panel (0.1 x 0.2 m, centred at z = panel_z) and the remaining bus strip.
+        """
+        x, y, z = self.size_x, self.size_y, self.size_z
+        rows = []
+        for s in (1.0, -1.0):
+            rows.append([s, 0, 0, s * x / 2, 0, 0, y * z, self.bus_cs, self.bus_cd])
+            rows.append([0, 0, s, 0, 0, s * z / 2, x * y, self.bus_cs, self.bus_cd])
+            panel_len = min(0.2, z)
+            rows.append([0, s, 0, 0, s * y / 2, self.panel_z, x * panel_len, self.panel_cs, self.panel_cd])
+            rest = z - panel_len
+            if rest > 0:
+                # the bus strip: the part of [-z/2, z/2] the panel does not cover (panel flush with one end)
+                zc = self.panel_z - np.sign(self.panel_z or 1.0) * (panel_len + rest) / 2.0
+                rows.append([0, s, 0, 0, s * y / 2, zc, x * rest, self.bus_cs, self.bus_cd])
+        arr = np.array(rows, dtype=float)
+        arr[:, 3:6] -= np.asarray(self.r_cm, dtype=float)
+        return arr
+
+    @classmethod
+    def names(cls) -> list[str]:
+        return [f.name for f in fields(cls)]
+
+    @classmethod
+    def meta(cls) -> dict[str, dict]:
+        return {f.name: dict(f.metadata) for f in fields(cls)}
