@@ -111,7 +111,7 @@ class PlantParams:
     rw_tau_max: float = _p(0.002, "N.m", "wheel motor torque limit (per wheel)")
     rw_inertia: float = _p(1.2e-5, "kg.m^2", "wheel rotor axial inertia (for the wheel speed output)")
     rw_tau_noise: float = _p(
-        5.0e-6,
+        3.0e-6,
         "N.m",
         "wheel torque error, 1 sigma per wheel and control period "
         "(speed-loop error and torque ripple of small wheels)",

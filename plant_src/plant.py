@@ -219,6 +219,10 @@ class CubeSatPlant:
             self.aux,
             self.out,
         )
+        self._tick = 0
+        self._lim = 0
+        self._igrf_values = self.igrf.values
+        self._prepare(0)
 
     @staticmethod
     def _check(p: PlantParams):
@@ -269,7 +273,7 @@ class CubeSatPlant:
     # -- stepping ----------------------------------------------------------------------------------
     @property
     def tick(self) -> int:
-        return int(self.ist[K.S_T])
+        return self._tick
 
     @property
     def t(self) -> float:
@@ -287,29 +291,30 @@ class CubeSatPlant:
         self.advance_ticks(n)
 
     def advance_ticks(self, n: int):
-        t0 = int(self.ist[K.S_T])
-        t1 = t0 + int(n)
-        pi = self.pi
-        need_l = t1 // pi[K.I_LCT] - t0 // pi[K.I_LCT]
-        need_a = t1 // pi[K.I_ADCS] - t0 // pi[K.I_ADCS]
-        if self.ist[K.S_RL] + need_l > len(self.rnd_lct):
-            self.rnd_lct = self._refill(self.rnd_lct, K.S_RL, self._gen_lct, need_l)
-        if self.ist[K.S_RA] + need_a > len(self.rnd_adcs):
-            self.rnd_adcs = self._refill(self.rnd_adcs, K.S_RA, self._gen_adcs, need_a)
+        """One communication step of ``n`` ticks (the hot path: Python ints only, then the kernel)."""
+        t1 = self._tick + n
+        if t1 >= self._lim:
+            self._prepare(t1)
+        K.advance(t1, self.fs, self.fc, self.pf, self.pi, self.ist, self._igrf_values, self.rnd_lct,
+                  self.rnd_adcs, self.out)
+        self._tick = t1
+
+    def _prepare(self, t1: int):
+        """Refill the random blocks and grow the IGRF grid so that the step to ``t1`` has what it needs."""
+        t0 = self._tick
+        lct, adcs = int(self.pi[K.I_LCT]), int(self.pi[K.I_ADCS])
+        if t1 // lct - t0 // lct > len(self.rnd_lct) - int(self.ist[K.S_RL]):
+            self.rnd_lct = self._refill(self.rnd_lct, K.S_RL, self._gen_lct, t1 // lct - t0 // lct)
+        if t1 // adcs - t0 // adcs > len(self.rnd_adcs) - int(self.ist[K.S_RA]):
+            self.rnd_adcs = self._refill(self.rnd_adcs, K.S_RA, self._gen_adcs, t1 // adcs - t0 // adcs)
         if t1 / TICKS_PER_S > self.igrf.t_end - self.igrf.dt:
             self.igrf.ensure(t1 / TICKS_PER_S + self.igrf.dt)
-        K.advance(
-            t1,
-            self.fs,
-            self.fc,
-            self.pf,
-            pi,
-            self.ist,
-            self.igrf.values,
-            self.rnd_lct,
-            self.rnd_adcs,
-            self.out,
-        )
+        self._igrf_values = self.igrf.values
+        # the next tick at which any of the three runs out (samples in (t0, t1] must fit the rows left)
+        lim_l = (t1 // lct + len(self.rnd_lct) - int(self.ist[K.S_RL]) + 1) * lct
+        lim_a = (t1 // adcs + len(self.rnd_adcs) - int(self.ist[K.S_RA]) + 1) * adcs
+        lim_g = int((self.igrf.t_end - self.igrf.dt) * TICKS_PER_S)
+        self._lim = min(lim_l, lim_a, lim_g)
 
     def _refill(self, block, idx, gen, need):
         i = int(self.ist[idx])
