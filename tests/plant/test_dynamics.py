@@ -1,0 +1,83 @@
+"""Acceptance: torque-free conservation and step-halving; the torque output obeys Eq. 14."""
+
+import numpy as np
+
+from lct_common.attitude import error_angle
+from plant_src.plant import CubeSatPlant
+
+DYN_OMEGA0 = [0.22, 0.24, 0.24]
+
+
+def _torque_free(n_substeps, t_end=800.0):
+    p = CubeSatPlant(omega0=DYN_OMEGA0, control_mode=0, disturbances=False, n_substeps=n_substeps)
+    p.run(t_end, 0.005, record=())
+    return p
+
+
+def _invariants(p, q, w):
+    from lct_common.attitude import attitude_matrix
+
+    inertia = p.inertia
+    energy = 0.5 * w @ inertia @ w
+    h_n = attitude_matrix(q).T @ (inertia @ w)  # inertial momentum vector
+    return energy, h_n
+
+
+def test_torque_free_conservation_and_step_halving():
+    p1 = _torque_free(2)  # 2.5 ms RK4 steps (the default)
+    p2 = _torque_free(4)  # halved
+    e0, h0 = _invariants(p1, np.array([0, 0, 0, 1.0]), np.array(DYN_OMEGA0))
+    for p in (p1, p2):
+        e, h = _invariants(p, p.output("q_true"), p.output("omega_true"))
+        assert abs(e / e0 - 1) < 1e-9, e / e0 - 1
+        assert abs(np.linalg.norm(h) / np.linalg.norm(h0) - 1) < 1e-9
+        # the inertial momentum vector itself stays put (the kinematics are consistent with Euler)
+        assert np.linalg.norm(h - h0) / np.linalg.norm(h0) < 1e-8
+    d = error_angle(p1.output("q_true"), p2.output("q_true"))
+    assert d < 1e-6, d
+    assert p1.adcs_count == 801
+
+
+def test_torque_output_is_M_of_eq14():
+    """I dw/dt + w x I w = M, checked by central differences of omega_true (1 ms steps)."""
+    p = CubeSatPlant(omega0=[0.05, -0.03, 0.04], control_mode=1, n_substeps=5)
+    inertia = p.inertia
+    p.run(30.3, 0.001, record=())  # away from a control update (they are at whole seconds)
+    w = []
+    m = []
+    for _ in range(3):
+        w.append(p.output("omega_true"))
+        m.append(p.output("torque"))
+        p.advance(0.001)
+    wdot = (w[2] - w[0]) / 0.002
+    lhs = inertia @ wdot + np.cross(w[1], inertia @ w[1])
+    assert np.linalg.norm(m[1]) > 1e-6  # the wheels act
+    assert np.linalg.norm(lhs - m[1]) < 1e-4 * np.linalg.norm(m[1])
+
+
+def test_repeatable_and_independent_of_the_communication_step():
+    a = CubeSatPlant(control_mode=1, seed=5)
+    b = CubeSatPlant(control_mode=1, seed=5)
+    c = CubeSatPlant(control_mode=1, seed=5)
+    a.run(20.0, 0.005, record=())
+    b.run(20.0, 0.005, record=())
+    c.run(20.0, 0.001, record=())
+    np.testing.assert_array_equal(a.out, b.out)
+    assert a.adcs_count == c.adcs_count == 21
+    assert error_angle(a.output("q_true"), c.output("q_true")) < 1e-9
+    np.testing.assert_allclose(a.output("omega_gyro"), c.output("omega_gyro"), atol=2 * np.radians(1 / 131))
+    d = CubeSatPlant(control_mode=1, seed=6)
+    d.run(20.0, 0.005, record=())
+    assert not np.array_equal(a.output("omega_gyro"), d.output("omega_gyro"))
+
+
+def test_initial_outputs_are_the_t0_values():
+    p = CubeSatPlant(omega0=[0.01, 0.02, 0.03], q0=[0, 0, 0, 2.0])
+    assert p.adcs_count == 1 and p.t == 0.0
+    np.testing.assert_array_equal(p.output("q_true"), [0, 0, 0, 1])
+    np.testing.assert_array_equal(p.output("q_adcs"), [0, 0, 0, 1])
+    np.testing.assert_array_equal(p.output("omega_adcs"), [0.01, 0.02, 0.03])
+    p.advance(0.5)
+    assert p.adcs_count == 1
+    p.advance(0.5)
+    assert p.adcs_count == 2

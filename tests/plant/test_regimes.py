@@ -1,0 +1,72 @@
+"""Acceptance: the paper's two regimes, 800 s each (about 2 s of wall time per run)."""
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from lct_common.attitude import attitude_matrix, error_angles
+from plant_src.adcs import pointing_error, wahba_svd
+from plant_src.params import PlantParams
+from plant_src.plant import CubeSatPlant
+from plant_src.scenarios import STOP_TIME, scenario
+
+
+def test_wahba_svd_recovers_the_attitude():
+    rng = np.random.default_rng(2)
+    for q in Rotation.random(50, random_state=5).as_quat():
+        a = attitude_matrix(q)
+        r = rng.normal(size=(4, 3))
+        r /= np.linalg.norm(r, axis=1)[:, None]
+        b = r @ a.T
+        a_est, ok = wahba_svd(b, r, np.ones(4), 4)
+        assert ok
+        np.testing.assert_allclose(a_est, a, atol=1e-12)
+    _, ok = wahba_svd(b[:1], r[:1], np.ones(1), 1)
+    assert not ok
+
+
+def test_pointing_error_is_eq16_for_small_rotations():
+    # body rotated from the desired frame by a small rotation phi: A = (I - [phi x]) A_d
+    phi = np.array([1e-4, -2e-4, 3e-4])
+    a_d = attitude_matrix(Rotation.random(random_state=1).as_quat())
+    sk = np.array([[0, -phi[2], phi[1]], [phi[2], 0, -phi[0]], [-phi[1], phi[0], 0]])
+    np.testing.assert_allclose(pointing_error((np.eye(3) - sk) @ a_d, a_d), phi, atol=1e-12)
+
+
+def test_nominal_regime_pointing_and_knowledge():
+    p = CubeSatPlant(**scenario("nominal"))
+    ts, rec = p.run(STOP_TIME, 0.005, record=("eps_adcs", "q_true", "q_det"))
+    after = ts >= 200.0
+    rmse_deg = np.degrees(np.sqrt(np.mean(rec["eps_adcs"][after] ** 2, axis=0)))
+    print("nominal eps_adcs RMSE after 200 s [deg]:", rmse_deg)
+    assert np.all((rmse_deg > 0.03) & (rmse_deg < 0.3)), rmse_deg
+    k = np.arange(0, len(ts), 200)  # the ADCS updates (1 Hz)
+    k = k[ts[k] >= 200.0]
+    know = np.degrees(error_angles(rec["q_true"][k], rec["q_det"][k]))
+    print("nominal knowledge RMSE [deg]:", np.sqrt(np.mean(know**2)))
+    assert np.sqrt(np.mean(know**2)) < 0.2
+    # from inertial axes to LVLH: the start error is large, the law brings it to LVLH
+    assert np.degrees(np.abs(rec["eps_adcs"][0])).max() > 10
+
+
+def test_dynamic_regime_detumbles_within_actuator_limits():
+    pp = PlantParams(**scenario("dynamic"))
+    p = CubeSatPlant(pp)
+    ts, rec = p.run(STOP_TIME, 0.005, record=("omega_true", "h_wheel", "tau_wheel", "m_mtq"))
+    w = np.linalg.norm(rec["omega_true"], axis=1)
+    assert w[0] > 0.4
+    assert np.any(w < 0.01)
+    t_below = ts[np.argmax(w < 0.01)]
+    print("dynamic: |omega| < 0.01 rad/s from t =", t_below, "s; final", w[-1])
+    assert np.all(w[ts >= t_below + 100] < 0.01)  # and stays there
+    assert np.abs(rec["h_wheel"]).max() <= pp.rw_h_max * (1 + 1e-9)
+    assert np.abs(rec["tau_wheel"]).max() <= pp.rw_tau_max * (1 + 1e-12)
+    assert np.abs(rec["m_mtq"]).max() <= pp.mtq_m_max * (1 + 1e-12)
+    assert np.abs(rec["m_mtq"]).max() > 0.01  # the torquers did work
+    print(
+        "max |h_w|",
+        np.abs(rec["h_wheel"]).max(),
+        "max |tau_w|",
+        np.abs(rec["tau_wheel"]).max(),
+        "max |m|",
+        np.abs(rec["m_mtq"]).max(),
+    )
