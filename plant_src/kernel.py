@@ -89,7 +89,11 @@ FS_X = 0
 FS_AUX = 11
 FS_XG = FS_AUX + N_AUX
 FS_WORK = FS_XG + 12
-N_FS = FS_WORK + 55
+FS_ENV = FS_WORK + 55
+N_ENV = 18
+N_FS = FS_ENV + N_ENV
+# env cache: [tick, r_n(3), v_n(3), b_n(3), sun_n(3), eclipse, tau_slow(3), tau valid]
+E_TICK, E_R, E_V, E_B, E_SUN, E_ECL, E_TAU, E_TAUOK = 0, 1, 4, 7, 10, 13, 14, 17
 # ---- packed constants fc ---------------------------------------------------------------------------
 C_I, C_IINV, C_W, C_WPINV, C_PQ, C_MRES, C_PHI, C_G0, C_G1, C_GN, C_GBL, C_GBA, C_SURF = (
     0,
@@ -151,6 +155,42 @@ def _env(t_s, pf, pq, igrf, r_n, v_n, b_n):
 
 
 @njit
+def _env_cached(tick, env, pf, pq, igrf):
+    """Environment at ``tick`` into the cache ``env`` (computed once per tick)."""
+    if env[E_TICK] == tick:
+        return
+    t_s = tick * TICK
+    r_n = env[E_R : E_R + 3]
+    v_n = env[E_V : E_V + 3]
+    b_n = env[E_B : E_B + 3]
+    sun = _env(t_s, pf, pq, igrf, r_n, v_n, b_n)
+    for c in range(3):
+        env[E_SUN + c] = sun[c]
+    env[E_ECL] = 1.0 if in_eclipse(r_n, sun) else 0.0
+    env[E_TAUOK] = 0.0
+    env[E_TICK] = tick
+
+
+@njit
+def _tau_cached(tick, env, x, pf, pq, surfaces):
+    """SRP + drag torque at ``tick`` for the state ``x`` of that tick (cached with the environment)."""
+    if env[E_TAUOK] == 0.0:
+        _slow_torques(
+            x,
+            tick * TICK,
+            pf,
+            pq,
+            surfaces,
+            env[E_R : E_R + 3],
+            env[E_V : E_V + 3],
+            env[E_SUN : E_SUN + 3],
+            env[E_ECL] != 0.0,
+            env[E_TAU : E_TAU + 3],
+        )
+        env[E_TAUOK] = 1.0
+
+
+@njit
 def _slow_torques(x, t_s, pf, pq, surfaces, r_n, v_n, sun_n, eclipse, out):
     """SRP + drag torque (B frame) at the state ``x``."""
     a = attitude_matrix(x[:4])
@@ -202,20 +242,19 @@ def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
     mode = pi[I_MODE]
     mu_gg = pf[F_MU] if dist else 0.0
     with_env = dist or mode == 2
-    r_n = np.empty(3)
-    v_n = np.empty(3)
-    b_n = np.empty(3)
-    tau_slow = np.zeros(3)
+    env = fs[FS_ENV : FS_ENV + N_ENV]
+    zero3 = np.zeros(3)
     m_dip = np.empty(3)
     while t < t1:
         t_next = (t // sub + 1) * sub
         if t_next > t1:
             t_next = t1
-        t_s = t * TICK
-        sun_n = _env(t_s, pf, pq, igrf, r_n, v_n, b_n)
+        _env_cached(t, env, pf, pq, igrf)
         if dist:
-            ecl = in_eclipse(r_n, sun_n)
-            _slow_torques(x, t_s, pf, pq, surfaces, r_n, v_n, sun_n, ecl, tau_slow)
+            _tau_cached(t, env, x, pf, pq, surfaces)
+            tau_slow = env[E_TAU : E_TAU + 3]
+        else:
+            tau_slow = zero3
         for c in range(3):
             m_dip[c] = aux[A_MTQ + c] + (m_res[c] if dist else 0.0)
         rk4_step(
@@ -227,25 +266,42 @@ def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
             aux[A_TAU : A_TAU + 4],
             tau_slow,
             m_dip,
-            r_n,
-            b_n,
+            env[E_R : E_R + 3],
+            env[E_B : E_B + 3],
             mu_gg,
             with_env,
             work,
         )
         t = t_next
         if t % lct == 0:
-            do_lct(x, t * TICK, pf, pq, igrf, phi, g0, g1, gn, gyro_bias_l, aux, xg, ist, rnd_lct)
+            _env_cached(t, env, pf, pq, igrf)
+            do_lct(
+                x,
+                t * TICK,
+                pf,
+                pq,
+                igrf,
+                phi,
+                g0,
+                g1,
+                gn,
+                gyro_bias_l,
+                aux,
+                xg,
+                ist,
+                rnd_lct,
+                env[E_B : E_B + 3],
+            )
         if t % adcs == 0:
             do_adcs(
                 x, t * TICK, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, aux, ist, rnd_adcs
             )
     ist[S_T] = t
-    write_outputs(x, t * TICK, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out)
+    write_outputs(x, t, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out, env)
 
 
 @njit
-def do_lct(x, t_s, pf, pq, igrf, phi, g0, g1, gn, gyro_bias_l, aux, xg, ist, rnd_lct):
+def do_lct(x, t_s, pf, pq, igrf, phi, g0, g1, gn, gyro_bias_l, aux, xg, ist, rnd_lct, b_n):
     """LCT gyroscope and magnetometer samples at ``t_s`` (paper Table 1, Eq. 5)."""
     j = ist[S_RL]
     ist[S_RL] = j + 1
@@ -271,8 +327,6 @@ def do_lct(x, t_s, pf, pq, igrf, phi, g0, g1, gn, gyro_bias_l, aux, xg, ist, rnd
         aux[A_GYRO + c] = g_out[c]
         aux[A_WLPREV + c] = w_l[c]
         aux[A_NPREV + c] = pf[F_GSIG] * rnd_lct[j, c]
-    b_n = np.empty(3)
-    igrf_interp(igrf, pf[F_IGRFDT], t_s, b_n)
     b_b = mv3(attitude_matrix(x[:4]), b_n)
     b_l = np.array([-b_b[0], -b_b[1], b_b[2]])
     m_out = np.empty(3)
@@ -414,18 +468,19 @@ def do_adcs(x, t_s, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, a
 
 
 @njit
-def write_outputs(x, t_s, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out):
-    """All outputs at ``t_s`` (state ``x`` at that time)."""
-    r_n = np.empty(3)
-    v_n = np.empty(3)
-    b_n = np.empty(3)
-    sun_n = _env(t_s, pf, pq, igrf, r_n, v_n, b_n)
-    ecl = in_eclipse(r_n, sun_n)
+def write_outputs(x, tick, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out, env):
+    """All outputs at ``tick`` (state ``x`` at that time); ``env`` is the environment cache."""
+    _env_cached(tick, env, pf, pq, igrf)
+    r_n = env[E_R : E_R + 3]
+    v_n = env[E_V : E_V + 3]
+    b_n = env[E_B : E_B + 3]
+    ecl = env[E_ECL] != 0.0
     dist = pi[I_DIST] != 0
     a = attitude_matrix(x[:4])
     tau_ext = np.zeros(3)
     if dist:
-        _slow_torques(x, t_s, pf, pq, surfaces, r_n, v_n, sun_n, ecl, tau_ext)
+        _tau_cached(tick, env, x, pf, pq, surfaces)
+        tau_ext += env[E_TAU : E_TAU + 3]
         tau_ext += gravity_gradient(mv3(a, r_n), inertia, pf[F_MU])
     m = aux[A_MTQ : A_MTQ + 3].copy()
     if dist:

@@ -65,7 +65,7 @@ class PlantParams:
 
     # -- integration -------------------------------------------------------------------------------
     n_substeps: int = _p(
-        2, "-", "RK4 substeps per LCT period (integration step = lct_period/n_substeps)", "int"
+        1, "-", "RK4 substeps per LCT period (integration step = lct_period/n_substeps)", "int"
     )
 
     # -- spacecraft (paper: 8 kg 6U box, uniform mass) --------------------------------------------

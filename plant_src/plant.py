@@ -205,9 +205,10 @@ class CubeSatPlant:
             self.ist,
             self.rnd_adcs,
         )
+        self.fs[K.FS_ENV + K.E_TICK] = -1.0
         K.write_outputs(
             self.x,
-            0.0,
+            0,
             pf,
             pi,
             self.inertia,
@@ -218,6 +219,7 @@ class CubeSatPlant:
             self.igrf.values,
             self.aux,
             self.out,
+            self.fs[K.FS_ENV : K.FS_ENV + K.N_ENV],
         )
         self._tick = 0
         self._lim = 0
@@ -295,8 +297,18 @@ class CubeSatPlant:
         t1 = self._tick + n
         if t1 >= self._lim:
             self._prepare(t1)
-        K.advance(t1, self.fs, self.fc, self.pf, self.pi, self.ist, self._igrf_values, self.rnd_lct,
-                  self.rnd_adcs, self.out)
+        K.advance(
+            t1,
+            self.fs,
+            self.fc,
+            self.pf,
+            self.pi,
+            self.ist,
+            self._igrf_values,
+            self.rnd_lct,
+            self.rnd_adcs,
+            self.out,
+        )
         self._tick = t1
 
     def _prepare(self, t1: int):

@@ -5,7 +5,16 @@ from pythonfmu import DefaultExperiment
 from lct_common.fmu_adapter import VectorSlave
 from plant_src.params import PlantParams
 
-_ICD_FIRST = ("q0", "omega0", "seed", "adcs_knowledge", "control_mode", "disturbances", "adcs_period", "lct_period")
+_ICD_FIRST = (
+    "q0",
+    "omega0",
+    "seed",
+    "adcs_knowledge",
+    "control_mode",
+    "disturbances",
+    "adcs_period",
+    "lct_period",
+)
 
 
 class CubeSatPlant(VectorSlave):

@@ -24,8 +24,8 @@ def _invariants(p, q, w):
 
 
 def test_torque_free_conservation_and_step_halving():
-    p1 = _torque_free(2)  # 2.5 ms RK4 steps (the default)
-    p2 = _torque_free(4)  # halved
+    p1 = _torque_free(1)  # 5 ms RK4 steps (the default)
+    p2 = _torque_free(2)  # halved
     e0, h0 = _invariants(p1, np.array([0, 0, 0, 1.0]), np.array(DYN_OMEGA0))
     for p in (p1, p2):
         e, h = _invariants(p, p.output("q_true"), p.output("omega_true"))
@@ -64,7 +64,7 @@ def test_repeatable_and_independent_of_the_communication_step():
     c.run(20.0, 0.001, record=())
     np.testing.assert_array_equal(a.out, b.out)
     assert a.adcs_count == c.adcs_count == 21
-    assert error_angle(a.output("q_true"), c.output("q_true")) < 1e-9
+    assert error_angle(a.output("q_true"), c.output("q_true")) < 1e-7  # RK4 at 5 ms vs 1 ms
     np.testing.assert_allclose(a.output("omega_gyro"), c.output("omega_gyro"), atol=2 * np.radians(1 / 131))
     d = CubeSatPlant(control_mode=1, seed=6)
     d.run(20.0, 0.005, record=())

@@ -1,0 +1,124 @@
+"""Benchmark of the CubeSatPlant FMU alone: 800 s at its default 5 ms step through fmpy.
+
+Prints and writes ``benchmarks/results/bench_plant.json``:
+- the numba first-call time (compile, or load from the on-disk cache) of the core;
+- the core alone (``CubeSatPlant.advance``), 160 000 steps;
+- the FMU through fmpy's ``FMU2Slave``: ``doStep`` plus one batched ``fmi2GetReal`` of all Real
+  outputs per step (value-reference and value buffers built once, as a master loop does), and
+  the same with fmpy's convenience ``getReal(list)`` (which rebuilds the ctypes arrays per call).
+
+Run: ``.venv/bin/python benchmarks/bench_plant.py``
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+T_END = 800.0
+H = 0.005
+
+
+def bench_core() -> dict:
+    t0 = time.perf_counter()
+    from plant_src.plant import CubeSatPlant
+
+    p = CubeSatPlant()
+    p.advance(H)
+    first = time.perf_counter() - t0
+    p = CubeSatPlant()
+    n = int(round(T_END / H))
+    hn = round(H * 1e6)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        p.advance_ticks(hn)
+    wall = time.perf_counter() - t0
+    return {"first_call_s": first, "wall_s": wall, "rtf": T_END / wall, "us_per_step": wall / n * 1e6}
+
+
+def bench_fmu(convenience: bool) -> dict:
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
+
+    from orchestrator.build import build_all
+
+    (path,) = build_all(only=["CubeSatPlant"], echo=lambda *_: None)
+    md = read_model_description(str(path))
+    outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    d = extract(str(path))
+    try:
+        t0 = time.perf_counter()
+        f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="CubeSatPlant", instanceName="bench")
+        f.instantiate()
+        f.setupExperiment(startTime=0.0, stopTime=T_END)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        f.doStep(currentCommunicationPoint=0.0, communicationStepSize=H)
+        init = time.perf_counter() - t0
+        n = int(round(T_END / H))
+        vr = (fmi2ValueReference * len(outs))(*outs)
+        val = (fmi2Real * len(outs))()
+        get, comp, do_step = f.fmi2GetReal, f.component, f.fmi2DoStep
+        t = H
+        t0 = time.perf_counter()
+        if convenience:
+            for _ in range(n):
+                f.doStep(currentCommunicationPoint=t, communicationStepSize=H)
+                f.getReal(outs)
+                t += H
+        else:
+            for _ in range(n):
+                do_step(comp, t, H, 1)
+                get(comp, vr, len(outs), val)
+                t += H
+        wall = time.perf_counter() - t0
+        f.terminate()
+        f.freeInstance()
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+    return {
+        "init_s": init,
+        "wall_s": wall,
+        "rtf": T_END / wall,
+        "us_per_step": wall / n * 1e6,
+        "n_outputs": len(outs),
+        "steps": n,
+    }
+
+
+def main():
+    res = {
+        "stop_time_s": T_END,
+        "step_s": H,
+        "core": bench_core(),
+        "fmu_fmpy_buffers": bench_fmu(False),
+        "fmu_fmpy_getReal_list": bench_fmu(True),
+    }
+    c, f, g = res["core"], res["fmu_fmpy_buffers"], res["fmu_fmpy_getReal_list"]
+    print(f"numba first call (compile or cache load) + construction: {c['first_call_s']:.2f} s")
+    print(
+        f"core alone:            {c['wall_s']:.2f} s wall for {T_END:.0f} s  -> {c['rtf']:.0f}x real time "
+        f"({c['us_per_step']:.1f} us/step)"
+    )
+    print(
+        f"FMU via fmpy (doStep + fmi2GetReal of {f['n_outputs']} outputs, buffers reused): {f['wall_s']:.2f} s "
+        f"-> {f['rtf']:.0f}x real time ({f['us_per_step']:.1f} us/step; init {f['init_s']:.2f} s)"
+    )
+    print(
+        f"FMU via fmpy (doStep + getReal(list)): {g['wall_s']:.2f} s -> {g['rtf']:.0f}x real time "
+        f"({g['us_per_step']:.1f} us/step)"
+    )
+    out = ROOT / "benchmarks" / "results" / "bench_plant.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=1))
+    print("written", out.relative_to(ROOT))
+
+
+if __name__ == "__main__":
+    main()
