@@ -1,0 +1,47 @@
+"""FMU adapter of the USQUE filter (see EstimatorUsque.md)."""
+
+from estimator_src.usque import Usque
+from lct_common.fmu_adapter import EstimatorSlave
+
+_OVERRIDES = (
+    ("sigma_v", "gyro angle random walk sigma_v, rad/s^(1/2) (Eq. 18-19)"),
+    ("sigma_u", "gyro bias random walk sigma_u, rad/s^(3/2) (Eq. 18-19)"),
+    ("sigma_magn", "magnetometer noise sigma_magn, T (Eq. 20)"),
+    ("beta0", "initial gyro bias on every LCT axis, rad/s (Table 2)"),
+    ("sigma_beta0", "initial bias standard deviation, rad/s (Eq. 17)"),
+    ("sigma_dp0", "initial attitude-error standard deviation, rad (Eq. 17)"),
+    ("sigma_reset_att", "attitude standard deviation taken at an ADCS reset, rad"),
+)
+
+
+class EstimatorUsque(EstimatorSlave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = "USQUE unscented filter (Crassidis & Markley 2003): attitude error and gyro bias"
+
+    def declare(self):
+        self.add_int("tuning", "parameter", "tuning preset: 0 = paper Table 2 as printed, 1 = consistent with"
+                     " the simulated sensors", 1)
+        self.add_int("regime", "parameter", "Table 2 initial values: 0 = dynamic, 1 = nominal", 0)
+        self.v_over = {}
+        for name, desc in _OVERRIDES:
+            self.v_over[name] = self.add_real(name, None, "parameter", desc + "; negative = from the preset", -1.0)
+        self.v_bias_hat = self.add_real("bias_hat", 3, "output", "estimated gyro bias, rad/s, LCT frame")
+        self.v_sigma_att = self.add_real("sigma_att", None, "output",
+                                         "sqrt of the trace of the attitude-error covariance, rad")
+        self.v_sigma_bias = self.add_real("sigma_bias", None, "output", "sqrt of the trace of the bias covariance,"
+                                          " rad/s")
+        self.v_dp_norm = self.add_real("dp_norm", None, "output", "norm of the updated local error dp before"
+                                       " its reset (Eq. 24), rad")
+
+    def make_core(self):
+        over = {name: float(self._r[vr]) for name, vr in self.v_over.items()}
+        return Usque(reset=self.reset, q0=self.r(self.v_q0), tuning=self.tuning, regime=self.regime, **over)
+
+    def write_diagnostics(self):
+        c = self.core
+        r = self._r
+        r[self.v_bias_hat] = c.bias_hat
+        r[self.v_sigma_att] = c.sigma_att
+        r[self.v_sigma_bias] = c.sigma_bias
+        r[self.v_dp_norm] = c.dp_norm
