@@ -55,65 +55,26 @@ import numpy as np
 
 from estimator_src.base import EstimatorCore
 from estimator_src.tuning import CONSISTENT, DYNAMIC, UsqueTuning, usque_tuning
-from estimator_src.unscented import LAMBDA, chol_lower, chol_solve_right, repair_spd, symmetrize
-from lct_common.attitude import dp_to_dq, dq_to_dp, quat_from_rotvec, quat_inv, quat_mult, rotate
+from estimator_src.unscented import (
+    A_GRP,
+    F_GRP,
+    N_SIGMA,
+    N,
+    draw_sigma,
+    measurement_update,
+    predicted_moments,
+    propagate_quat,
+    to_local_errors,
+    unit,
+    weights,
+)
+from lct_common.attitude import dp_to_dq, quat_mult, rotate
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
 
-A_GRP, F_GRP = 1.0, 4.0  # Eq. 8: a = 1, f = 2 (a + 1)
-N = 6
-N_SIGMA = 2 * N + 1
-
 # indices into the scalar work vector ``s``
 S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED = 0, 1, 2, 3
-
-
-@njit
-def _weights():
-    w = np.full(N_SIGMA, 0.5 / (N + LAMBDA))
-    w[0] = LAMBDA / (N + LAMBDA)
-    return w
-
-
-@njit
-def _unit(q):
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    for i in range(4):
-        q[i] /= n
-    return q
-
-
-@njit
-def _factor(p, scale, l_out, tmp):
-    """``l_out = chol_lower(scale p)``, repairing ``p`` once if needed. Returns 1 if repaired."""
-    for i in range(p.shape[0]):
-        for j in range(p.shape[0]):
-            tmp[i, j] = scale * p[i, j]
-    if chol_lower(tmp, l_out):
-        return 0
-    repair_spd(p)
-    for i in range(p.shape[0]):
-        for j in range(p.shape[0]):
-            tmp[i, j] = scale * p[i, j]
-    if not chol_lower(tmp, l_out):
-        raise ValueError("covariance not positive definite after repair")
-    return 1
-
-
-@njit
-def _draw(x, p, q_center, chi, qs, l_buf, tmp):
-    """Sigma points of (x, p) about ``q_center``: ``chi`` (13 x 6) and their quaternions ``qs``."""
-    rep = _factor(p, N + LAMBDA, l_buf, tmp)
-    for j in range(N):
-        chi[0, j] = x[j]
-    for i in range(N):
-        for j in range(N):
-            chi[1 + i, j] = x[j] + l_buf[j, i]
-            chi[1 + N + i, j] = x[j] - l_buf[j, i]
-    for k in range(N_SIGMA):
-        qs[k] = quat_mult(dp_to_dq(chi[k, :3], A_GRP, F_GRP), q_center)
-    return rep
 
 
 @njit
@@ -124,48 +85,19 @@ def usque_step(h, omega_L, y_B, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, 
     (scalars: have-sigma flag, dp_norm, repair and skipped-update counters). Work: ``l_buf``,
     ``tmp`` (6 x 6).
     """
-    w = _weights()
+    w = weights()
     # -- 1. measurement update at t (Eq. 12) ----------------------------------------------------
     if s[S_HAVE_SIGMA] == 0.0:
-        s[S_REPAIRS] += _draw(x, p, q_ref, chi, qs, l_buf, tmp)
+        s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
     ys = np.empty((N_SIGMA, 3))
-    y_bar = np.zeros(3)
     for k in range(N_SIGMA):
         ys[k] = rotate(qs[k], b_N)
-        y_bar += w[k] * ys[k]
-    pyy = np.zeros((3, 3))
-    pxy = np.zeros((N, 3))
     r2 = sigma_magn * sigma_magn
-    for k in range(N_SIGMA):
-        dy = ys[k] - y_bar
-        dx = chi[k] - x
-        for i in range(3):
-            for j in range(3):
-                pyy[i, j] += w[k] * dy[i] * dy[j]
-            for j in range(N):
-                pxy[j, i] += w[k] * dx[j] * dy[i]
-    for i in range(3):
-        pyy[i, i] += r2
-    lyy = np.empty((3, 3))
-    if chol_lower(pyy, lyy):
-        gain = np.empty((N, 3))
-        chol_solve_right(lyy, pxy, gain)
-        innov = y_B - y_bar
-        for i in range(N):
-            x[i] += gain[i, 0] * innov[0] + gain[i, 1] * innov[1] + gain[i, 2] * innov[2]
-        # P -= K Pyy K^T = K Pxy^T (K Pyy = Pxy)
-        for i in range(N):
-            for j in range(i, N):
-                d = gain[i, 0] * pxy[j, 0] + gain[i, 1] * pxy[j, 1] + gain[i, 2] * pxy[j, 2]
-                p[i, j] -= d
-                if j != i:
-                    p[j, i] = p[i, j]
-        symmetrize(p)
-    else:  # only for a non-finite or degenerate measurement: skip it, keep the prediction
-        s[S_SKIPPED] += 1.0
+    if not measurement_update(chi, x, p, ys, y_B, np.array([r2, r2, r2]), w):
+        s[S_SKIPPED] += 1.0  # only for a degenerate measurement: keep the prediction
     # -- 2. fold dp into the attitude, then reset dp (Eq. 9, 24) -------------------------------
     s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
-    q_hat = _unit(quat_mult(dp_to_dq(x[:3], A_GRP, F_GRP), q_ref))
+    q_hat = unit(quat_mult(dp_to_dq(x[:3], A_GRP, F_GRP), q_ref))
     x[0] = 0.0
     x[1] = 0.0
     x[2] = 0.0
@@ -175,7 +107,7 @@ def usque_step(h, omega_L, y_B, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, 
     for i in range(3):
         p[i, i] += q_att
         p[3 + i, 3 + i] += q_bias
-    s[S_REPAIRS] += _draw(x, p, q_hat, chi, qs, l_buf, tmp)
+    s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate each sigma point with its own bias ----------------------------------------
     w_b = np.empty(3)
     for k in range(N_SIGMA):
@@ -183,36 +115,16 @@ def usque_step(h, omega_L, y_B, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, 
         w_b[0] = -(omega_L[0] - chi[k, 3])
         w_b[1] = -(omega_L[1] - chi[k, 4])
         w_b[2] = omega_L[2] - chi[k, 5]
-        # Omega_bar(w) q = q_w (x) q with q_w = quat_from_rotvec(w h): the exact step for the
-        # held rate (Crassidis & Markley 2003, Eq. 29-30), written without a 4x4 matrix product
-        for j in range(3):
-            w_b[j] *= h
-        qs[k] = _unit(quat_mult(quat_from_rotvec(w_b), qs[k]))
-    q0_inv = quat_inv(qs[0])
-    chi[0, 0] = 0.0
-    chi[0, 1] = 0.0
-    chi[0, 2] = 0.0
-    for k in range(1, N_SIGMA):
-        chi[k, :3] = dq_to_dp(quat_mult(qs[k], q0_inv), A_GRP, F_GRP)  # sign flip when dq4 < 0
-    # -- 5. predicted mean and covariance -----------------------------------------------------
-    for j in range(N):
-        acc = 0.0
-        for k in range(N_SIGMA):
-            acc += w[k] * chi[k, j]
-        x[j] = acc
-    for i in range(N):
-        for j in range(i, N):
-            acc = 0.0
-            for k in range(N_SIGMA):
-                acc += w[k] * (chi[k, i] - x[i]) * (chi[k, j] - x[j])
-            p[i, j] = acc
-            p[j, i] = acc
+        qs[k] = propagate_quat(qs[k], w_b, h)
+    to_local_errors(chi, qs)
+    # -- 5. predicted mean and covariance, plus Qbar again --------------------------------------
+    predicted_moments(chi, x, p, w)
     for i in range(3):
         p[i, i] += q_att
         p[3 + i, 3 + i] += q_bias
     q_ref[:] = qs[0]
     s[S_HAVE_SIGMA] = 1.0
-    return _unit(quat_mult(dp_to_dq(x[:3], A_GRP, F_GRP), q_ref))
+    return unit(quat_mult(dp_to_dq(x[:3], A_GRP, F_GRP), q_ref))
 
 
 class Usque(EstimatorCore):
@@ -262,8 +174,9 @@ class Usque(EstimatorCore):
         self.omega_hat = np.array([-(omega_gyro_L[0] - self.x[3]), -(omega_gyro_L[1] - self.x[4]),
                                    omega_gyro_L[2] - self.x[5]])
         if self.s[S_REPAIRS] > self._repairs_logged:
-            self._repairs_logged = int(self.s[S_REPAIRS])
-            log.warning("USQUE covariance was not positive definite; repaired (%d so far)", self._repairs_logged)
+            # log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding
+            self._repairs_logged = 10 ** math.ceil(math.log10(self.s[S_REPAIRS] + 0.5)) - 1
+            log.warning("USQUE covariance was not positive definite; repaired (%d so far)", int(self.s[S_REPAIRS]))
 
     # -- diagnostics (ICD) -------------------------------------------------------------------------
     @property

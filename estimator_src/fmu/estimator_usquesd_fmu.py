@@ -1,0 +1,58 @@
+"""FMU adapter of the USQUESD filter (see EstimatorUsquesd.md)."""
+
+from estimator_src.tuning import INERTIA_DEFAULT
+from estimator_src.usquesd import Usquesd
+from lct_common.fmu_adapter import EstimatorSlave
+
+_OVERRIDES = (
+    ("sigma_Q_omega", "rate process noise per step sigma_Q,omega, rad/s (Eq. 22)"),
+    ("sigma_Q_dp", "attitude process noise per step sigma_Q,dp, rad (Eq. 22)"),
+    ("sigma_gyro", "gyro noise per sample sigma_gyro, rad/s (Eq. 23)"),
+    ("sigma_magn", "magnetometer noise sigma_magn, T (Eq. 23)"),
+    ("omega0", "initial rate on every body axis, rad/s (Table 2)"),
+    ("sigma_omega0", "initial rate standard deviation, rad/s (Eq. 21)"),
+    ("sigma_dp0", "initial attitude-error standard deviation, rad (Eq. 21)"),
+    ("sigma_reset_att", "attitude standard deviation taken at an ADCS reset, rad"),
+    ("sigma_reset_omega", "rate standard deviation taken at an ADCS reset when reset_rate is true, rad/s"),
+)
+
+
+class EstimatorUsquesd(EstimatorSlave):
+    uses_torque = True
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = "USQUESD unscented filter with the satellite dynamics: attitude error and body rate"
+
+    def declare(self):
+        self.add_int("tuning", "parameter", "tuning preset: 0 = paper Table 2 as printed, 1 = consistent with"
+                     " the simulated sensors", 1)
+        self.add_int("regime", "parameter", "Table 2 initial values: 0 = dynamic, 1 = nominal", 0)
+        self.v_over = {}
+        for name, desc in _OVERRIDES:
+            self.v_over[name] = self.add_real(name, None, "parameter", desc + "; negative = from the preset", -1.0)
+        self.v_inertia = self.add_real("inertia", 3, "parameter", "principal moments of inertia Ix, Iy, Iz,"
+                                       " kg.m2 (Eq. 14)", start=list(INERTIA_DEFAULT))
+        self.add_bool("reset_rate", "parameter", "at an ADCS reset also set the rate to omega_adcs"
+                      " (default false: keep the filter's rate)", False)
+        self.add_bool("hold_rate", "parameter", "propagate each sigma point's attitude with its rate at t"
+                      " (true) instead of the Euler-equation midpoint rate (false, default)", False)
+        self.v_sigma_att = self.add_real("sigma_att", None, "output",
+                                         "sqrt of the trace of the attitude-error covariance, rad")
+        self.v_sigma_omega = self.add_real("sigma_omega", None, "output", "sqrt of the trace of the rate"
+                                           " covariance, rad/s")
+        self.v_dp_norm = self.add_real("dp_norm", None, "output", "norm of the updated local error dp before"
+                                       " its reset (Eq. 24), rad")
+
+    def make_core(self):
+        over = {name: float(self._r[vr]) for name, vr in self.v_over.items()}
+        return Usquesd(reset=self.reset, q0=self.r(self.v_q0), tuning=self.tuning, regime=self.regime,
+                       inertia=self.r(self.v_inertia), reset_rate=self.reset_rate, hold_rate=self.hold_rate,
+                       **over)
+
+    def write_diagnostics(self):
+        c = self.core
+        r = self._r
+        r[self.v_sigma_att] = c.sigma_att
+        r[self.v_sigma_omega] = c.sigma_omega
+        r[self.v_dp_norm] = c.dp_norm
