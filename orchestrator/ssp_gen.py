@@ -155,14 +155,10 @@ def _plant_regimes() -> dict[str, dict]:
         "nominal": {"q0": [0.0, 0.0, 0.0, 1.0], "omega0": [0.01, 0.01, 0.01], "control_mode": 1},
     }
     try:
-        from plant_src import scenarios as plant_scenarios  # noqa: PLC0415
+        from plant_src.scenarios import scenario as plant_scenario
     except ImportError:
         return regimes
-    for name in regimes:
-        own = getattr(plant_scenarios, "plant_parameters", None)
-        if own is not None:
-            regimes[name] = {k: v for k, v in own(name).items()}
-    return regimes
+    return {name: plant_scenario(name) for name in regimes}
 
 
 REGIME_CODE = {"dynamic": 0, "nominal": 1}
