@@ -147,8 +147,8 @@ def wall_md(results: dict) -> str:
             continue
         for name, w in r["timing"]["wall_per_step_us"].items():
             p = PAPER_WALL_US.get(name)
-            lines.append(f"| {name} | {regime} | {w['do_step_us']:.1f} | {w['total_us']:.1f} | "
-                         (f"{p:.0f}" if p else "–") + " |")
+            paper = f"{p:.0f}" if p else "–"
+            lines.append(f"| {name} | {regime} | {w['do_step_us']:.1f} | {w['total_us']:.1f} | {paper} |")
     return "\n".join(lines)
 
 
