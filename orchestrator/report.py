@@ -170,7 +170,7 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
             parts.append(f"- `{n}`: {r.get('error')}")
     t4, far4 = table4_md(results)
     parts += ["", "## Table 4: errors with 1 Hz resets, ADCS sending the truth (the paper's set-up)", "",
-              f"RMSE over t ≥ {setup.get('evaluation window', '200 s')}; ratio = ours / paper's.", "", t4, ""]
+              "RMSEs over the evaluation window (see the set-up); ratio = ours / paper's.", "", t4, ""]
     if far4:
         parts += ["Where ours differ from the paper's by more than a factor of two:", ""]
         parts += [f"- **{NAMES[e]}**: {EXPLAIN[e]}" for e in far4]

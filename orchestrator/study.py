@@ -103,9 +103,10 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> 
     wall0 = time.perf_counter()
     try:
         rec = run(cfg)
-    except CosimError as err:
+    except (CosimError, ValueError, OSError) as err:
         rec = getattr(err, "recording", None)
-        summary.update(status="failed", error=str(err))
+        summary.update(status="failed", error=f"{type(err).__name__}: {err}" if not isinstance(err, CosimError)
+                       else str(err))
         if rec is not None:
             summary["meta"] = rec.meta
             recorder.write_run(out / "runs", task.name, rec.columns, rec.rows, summary, rec.timing,
