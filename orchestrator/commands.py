@@ -51,7 +51,7 @@ def run_run(args) -> int:
     regime = args.scenario.replace("convergence_", "")
     tasks = study.plan(ssp_dir, args.duration, args.seed, args.tuning, args.adcs_knowledge, args.estimators,
                        args.plant_step, regimes=(regime,), convergence=args.scenario.startswith("convergence"),
-                       determined_table=False)
+                       determined_table=False, consistent_table=False)
     tasks = [t for t in tasks if t.scenario == args.scenario]
     res = study.run_study(tasks, args.out, args.window, jobs=1)
     r = res[tasks[0].name]
@@ -73,6 +73,7 @@ def configure_study(p):
     _common(p, "results")
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: 2, or fewer cores)")
     p.add_argument("--no-determined", action="store_true", help="skip the adcs_knowledge=determined table")
+    p.add_argument("--no-consistent", action="store_true", help="skip the filters with the consistent tuning")
 
 
 def run_study(args) -> int:
@@ -81,7 +82,8 @@ def run_study(args) -> int:
     t0 = time.perf_counter()
     ssp_dir = _prepare(args)
     tasks = study.plan(ssp_dir, args.duration, args.seed, args.tuning, args.adcs_knowledge, args.estimators,
-                       args.plant_step, determined_table=not args.no_determined)
+                       args.plant_step, determined_table=not args.no_determined,
+                       consistent_table=not args.no_consistent)
     results = study.run_study(tasks, args.out, args.window, jobs=args.jobs)
     setup = {
         "runs": ", ".join(f"`{t.name}`" for t in tasks),
@@ -94,7 +96,8 @@ def run_study(args) -> int:
         "seed": f"plant `seed` = {args.seed} in every run (all random numbers of the plant)",
         "evaluation window": f"{args.window:g} s (RMSEs over t ≥ {args.window:g} s for every algorithm)",
         "truth for the errors": "the plant's `q_true`",
-        "scenarios": "`ssp/dynamic.ssv` (ω0 = [0.22, 0.24, 0.24] rad/s, detumbling), `ssp/nominal.ssv` "
+        "scenarios": "`ssp/dynamic.ssv` (ω0 = [0.22, 0.24, 0.24] rad/s, B-dot detumbling without the plant's "
+                     "wheel rate damping, as in the paper), `ssp/nominal.ssv` "
                      "(ω0 = [0.01, 0.01, 0.01] rad/s, Eq. 4 pointing), q0 = [0, 0, 0, 1]; convergence runs with "
                      "`reset = false`",
         "wall time of the study": f"{time.perf_counter() - t0:.1f} s",

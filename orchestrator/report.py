@@ -184,6 +184,13 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
                   "The truth is still the plant's true attitude; the filters take 0.1° as their attitude "
                   "uncertainty at a reset. Ratios are to the paper's Table 4 (which used the truth).", "", t4d, "",
                   percent_theta_md(results, "_determined"), ""]
+    if any(k.endswith("_consistent") for k in results):
+        t4c, _ = table4_md(results, "_consistent")
+        parts += ["## Table 4 with the filters' `consistent` tuning", "",
+                  "The same runs as Table 4 (ADCS sending the truth), with the filters tuned to the sensors the "
+                  "plant simulates (estimator parameter `tuning` = 1; the figures are in "
+                  "`estimator_src/tuning.py`). Ratios are to the paper's Table 4.", "", t4c, "",
+                  percent_theta_md(results, "_consistent"), ""]
     t3, far3 = table3_md(results)
     parts += ["## Table 3: runs without reset (convergence study)", "",
               "θ_δp = ‖δp‖ (Eq. 24, the filters' `dp_norm`), and the true error of the same runs. Convergence "

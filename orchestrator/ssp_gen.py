@@ -167,11 +167,23 @@ KNOWLEDGE_CODE = {"truth": 0, "determined": 1}
 DEFAULT_SEED = 1
 
 
+SCENARIO_PLANT_EXTRA = {
+    # The paper's detumbling is the B-dot law on the magnetorquers ("employed to reduce the
+    # satellite angular velocity in presence of highly dynamic scenarios as the detumbling
+    # manoeuvre"; the wheels serve the stable regime), and its rates fall below 1e-2 rad/s only
+    # after about 800 s (Figure 7). The plant's detumbling mode adds wheel rate damping
+    # (k_rate_damp = 0.1 1/s by default), which stops the tumbling within ~40 s and leaves the
+    # 200-800 s evaluation window with a satellite at rest; the dynamic scenario turns it off.
+    "dynamic": {"k_rate_damp": 0.0},
+    "nominal": {},
+}
+
+
 def scenarios() -> dict[str, Scenario]:
     regimes = _plant_regimes()
     out = {}
     for regime in ("dynamic", "nominal"):
-        plant = dict(regimes[regime])
+        plant = {**regimes[regime], **SCENARIO_PLANT_EXTRA[regime]}
         plant.setdefault("seed", DEFAULT_SEED)
         plant.setdefault("adcs_knowledge", KNOWLEDGE_CODE["truth"])
         est = {"regime": REGIME_CODE[regime], "tuning": TUNING_CODE["paper"]}

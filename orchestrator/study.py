@@ -8,7 +8,9 @@ Runs of the default study (800 s each, the paper's Table 2 tuning, ADCS sending 
   (Table 3, Figures 9, 10);
 - ``dynamic_determined``, ``nominal_determined``: as the first two with ``adcs_knowledge`` = 1,
   the ADCS sending its own determined attitude (its own Table 4); the filters then take the
-  ADCS knowledge error as their attitude uncertainty at a reset (``sigma_reset_att``).
+  ADCS knowledge error as their attitude uncertainty at a reset (``sigma_reset_att``);
+- ``dynamic_consistent``, ``nominal_consistent``: the filters with the ``consistent`` tuning
+  (matched to the simulated sensors, ``shared/NOTES.md``) beside discretization and propagation.
 
 Each run is one process task (FMUs run in the host interpreter, so threads would not help);
 the parent shows one progress bar over the simulated seconds of all runs, then writes the
@@ -51,16 +53,17 @@ class Task:
 
 def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_SEED, tuning: str = "paper",
          knowledge: str = "truth", estimators=None, plant_step_s: float | None = None,
-         regimes=("dynamic", "nominal"), convergence: bool = True, determined_table: bool = True) -> list[Task]:
+         regimes=("dynamic", "nominal"), convergence: bool = True, determined_table: bool = True,
+         consistent_table: bool = True) -> list[Task]:
     """The runs of a study (see the module docstring)."""
     estimators = list(estimators or ESTIMATORS)
     filters = [f for f in FILTERS if f in estimators]
     periods = {"plant": plant_step_s} if plant_step_s else {}
     tasks = []
 
-    def overrides(kn: str) -> dict:
+    def overrides(kn: str, tun: str = tuning) -> dict:
         ov = {"plant": {"seed": int(seed), "adcs_knowledge": ssp_gen.KNOWLEDGE_CODE[kn]},
-              "*": {"tuning": ssp_gen.TUNING_CODE[tuning]}}
+              "*": {"tuning": ssp_gen.TUNING_CODE[tun]}}
         if kn == "determined":
             ov["*"]["sigma_reset_att"] = ADCS_KNOWLEDGE_ERROR_RAD
         return ov
@@ -74,6 +77,13 @@ def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_S
                 figs = [f"fig{7 if regime == 'dynamic' else 8}", f"fig{12 if regime == 'dynamic' else 11}"]
             tasks.append(Task(name, str(Path(ssp_dir) / f"{regime}.ssp"), regime, regime, kn,
                               ["plant", *estimators], overrides(kn), duration_s, periods, figs))
+    if consistent_table and tuning == "paper" and filters:
+        # the filters with the tuning matched to the simulated sensors, beside discretization
+        # (Eq. 27's reference) and propagation (what the filters must beat inside an interval)
+        comps = ["plant", *[e for e in ("discretization", "propagation") if e in estimators], *filters]
+        for regime in regimes:
+            tasks.append(Task(f"{regime}_consistent", str(Path(ssp_dir) / f"{regime}.ssp"), regime, regime,
+                              knowledge, comps, overrides(knowledge, "consistent"), duration_s, periods))
     if convergence and filters:
         for regime in regimes:
             sc = f"convergence_{regime}"
