@@ -176,21 +176,27 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
         parts += [f"- **{NAMES[e]}**: {EXPLAIN[e]}" for e in far4]
         parts.append("")
     parts += ["### Eq. 27: each algorithm's RMSE θ_vect as a percentage of discretization's", "",
-              percent_theta_md(results), ""]
+              percent_theta_md(results), "",
+              "### Physics checks: filters against discretization, and the order of the algorithms", "",
+              physics_md(results), ""]
     if any(k.endswith("_determined") for k in results):
         t4d, _ = table4_md(results, "_determined")
         parts += ["## Table 4 with `adcs_knowledge = determined` (the ADCS sends its own Wahba-determined "
                   "attitude)", "",
                   "The truth is still the plant's true attitude; the filters take 0.1° as their attitude "
                   "uncertainty at a reset. Ratios are to the paper's Table 4 (which used the truth).", "", t4d, "",
-                  percent_theta_md(results, "_determined"), ""]
+                  percent_theta_md(results, "_determined"), "", physics_md(results, "_determined"), "",
+                  "With a determined ADCS attitude every estimator restarts each second from an attitude that is "
+                  "off by the ADCS knowledge error (about 0.1°, the plant's Wahba solution), so that error is a "
+                  "floor for all five; the filters can remove only the part the magnetometer observes within one "
+                  "second, and a reset puts the ADCS error back.", ""]
     if any(k.endswith("_consistent") for k in results):
         t4c, _ = table4_md(results, "_consistent")
         parts += ["## Table 4 with the filters' `consistent` tuning", "",
                   "The same runs as Table 4 (ADCS sending the truth), with the filters tuned to the sensors the "
                   "plant simulates (estimator parameter `tuning` = 1; the figures are in "
                   "`estimator_src/tuning.py`). Ratios are to the paper's Table 4.", "", t4c, "",
-                  percent_theta_md(results, "_consistent"), ""]
+                  percent_theta_md(results, "_consistent"), "", physics_md(results, "_consistent"), ""]
     t3, far3 = table3_md(results)
     parts += ["## Table 3: runs without reset (convergence study)", "",
               "θ_δp = ‖δp‖ (Eq. 24, the filters' `dp_norm`), and the true error of the same runs. Convergence "
@@ -238,3 +244,54 @@ def table4_text(results: dict, suffix: str = "") -> str:
         p = PAPER_TABLE4[e]
         lines.append(f"{'  paper':<24}" + "".join(f"{_f(v):>{w}}" for v, w in zip(p, (18, 12, 17, 12))))
     return "\n".join(lines)
+
+PAPER_ORDER = {r: sorted(NAMES, key=lambda e: -PAPER_TABLE4[e][2 + k]) for k, r in enumerate(REGIMES)}
+"""Table 4's algorithms from the largest to the smallest RMSE of theta_vect, per regime."""
+
+
+def physics_md(results: dict, suffix: str = "") -> str:
+    """The physics checks of issue 5 on one table: filters vs discretization, and the ordering."""
+    lines = ["| regime | discretization / USQUE | discretization / USQUESD | ≥ 10× | our order (worst → best) "
+             "| Table 4's order |", "| --- | --- | --- | --- | --- | --- |"]
+    notes = []
+    for regime in REGIMES:
+        r = results.get(regime + suffix)
+        t4 = r.get("table4") if r else None
+        if not t4 or "discretization" not in t4:
+            continue
+        th = {e: v["rmse_theta_deg"] for e, v in t4.items()}
+        ratios = {f: th["discretization"] / th[f] for f in ("usque", "usquesd") if f in th}
+        ok = all(x >= 10.0 for x in ratios.values())
+        ours = sorted(th, key=lambda e: -th[e])
+        paper = [e for e in PAPER_ORDER[regime] if e in th]
+        lines.append(f"| {regime} | {_f(ratios.get('usque'), 3)} | {_f(ratios.get('usquesd'), 3)} | "
+                     f"{'yes' if ok else 'no'} | {' > '.join(ours)} | {' > '.join(paper)} |")
+        if not ok and "propagation" in th and suffix == "_determined":
+            notes.append(
+                f"- **{regime}, filters < 10× better than discretization**: each estimator restarts every second "
+                f"from the ADCS's determined attitude, off by its knowledge error; propagation shows that floor "
+                f"plus the gyro's walk, {_f(th['propagation'])}° RMS, against discretization's "
+                f"{_f(th['discretization'])}°. A filter that cannot remove the ADCS error within one second can be "
+                f"at most about {_f(th['discretization'] / th['propagation'], 3)}× better than discretization.")
+        elif not ok and "propagation" in th:
+            notes.append(
+                f"- **{regime}, filters < 10× better than discretization**: discretization's error here is "
+                f"{_f(th['discretization'])}°, the rotation of the satellite within one 1 s ADCS interval. Every "
+                f"estimate built on the LCT gyro carries the gyro's angle random walk since the last reset: our "
+                f"propagation shows it, {_f(th['propagation'])}° RMS. A filter that only keeps that floor (the "
+                f"magnetometer cannot observe the rotation about the field, and a reset discards what it learnt) "
+                f"can be at most {_f(th['discretization'] / th['propagation'], 3)}× better than discretization. "
+                "The paper's ratio needs a satellite that turns ten times faster in this window than ours "
+                "(its discretization errors, 7.1° and 0.36°, mean ~0.2 and ~0.01 rad/s at 200–800 s).")
+        if ours != paper:
+            notes.append(
+                f"- **{regime}, order differs from Table 4**: ours is {' > '.join(ours)}. "
+                + ("Linear extrapolation beats the gyro-based estimates because the motion is smooth at the 1 s "
+                   "scale (two updates predict the next second to better than the gyro noise integrates). "
+                   if th.get("extrapolation", 1e9) < th.get("propagation", 0) else "")
+                + ("Propagation and the filters are within a few percent of each other: with 1 Hz resets to the "
+                   "truth and this tuning the filters follow the gyro (see the explanations above). "
+                   if "propagation" in th and abs(th.get("usque", 0) - th["propagation"]) < 0.1 * th["propagation"]
+                   else ""))
+    return "\n".join(lines + ([""] + notes if notes else []))
+
