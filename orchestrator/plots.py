@@ -150,7 +150,9 @@ def fig_theta(run, regime: str, path: Path, number: int, estimators) -> Path:
             ax.semilogy(t[m], th[e][m], lw=0.7, color=COLORS.get(e), label=LABELS.get(e, e))
         ax.set_title(title)
         ax.set_xlim(lo, hi)
+    lo_y = max(1e-7, 0.5 * float(np.percentile(np.concatenate(list(th.values())), 0.5)))
     for ax in (top, z1, z2):
+        ax.set_ylim(bottom=lo_y)
         ax.set_xlabel("time [s]")
         ax.set_ylabel("$\\vartheta_{vect}$ [deg]")
         ax.grid(alpha=0.3, which="both")

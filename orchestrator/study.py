@@ -161,8 +161,12 @@ def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: i
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     jobs = jobs or min(len(tasks), os.cpu_count() or 1, 2)
-    # fork: the parent has loaded no FMU (it only unpacked archives), and forked workers start fast
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    # One fresh process per run: FMUs loaded into one interpreter share their modules' state,
+    # and a second CubeSatPlant instance in a process was seen to corrupt its gyro samples
+    # after its first noise-block refill (t = 200 s). forkserver children start from a clean
+    # interpreter, quicker than spawn.
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    ctx = mp.get_context(method)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")  # one BLAS thread per worker process
     results: dict[str, dict] = {}
@@ -171,7 +175,7 @@ def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: i
         q = manager.Queue()
         bar = tqdm(total=round(total), unit="sim s", desc=f"{len(tasks)} runs", disable=not show_progress,
                    smoothing=0.1)
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, max_tasks_per_child=1) as pool:
             # longest first: the five-estimator runs, then the convergence runs
             order = sorted(tasks, key=lambda t: -len(t.components))
             futs = {pool.submit(run_task, asdict(t), str(out_dir), window_s, q): t for t in order}
