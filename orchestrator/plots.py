@@ -93,6 +93,7 @@ def fig9(conv_nominal, conv_dynamic, path: Path, filters=("usque", "usquesd")) -
             if run.has(f"{f}.q_hat[1]"):
                 th = theta_vect_deg(q_true, run.block(f"{f}.q_hat", 4))
                 ae.semilogy(t[s], np.maximum(th[s], 1e-8), lw=0.7, color=COLORS[f], label=LABELS[f])
+        ae.set_ylim(bottom=1e-4)
         ae.set_ylabel("$\\vartheta_{vect}$ [deg]")
         ae.set_title(f"{regime}: attitude error without reset")
         ae.grid(alpha=0.3, which="both")

@@ -292,6 +292,11 @@ def physics_md(results: dict, suffix: str = "") -> str:
                 + ("Propagation and the filters are within a few percent of each other: with 1 Hz resets to the "
                    "truth and this tuning the filters follow the gyro (see the explanations above). "
                    if "propagation" in th and abs(th.get("usque", 0) - th["propagation"]) < 0.1 * th["propagation"]
-                   else ""))
+                   else "")
+                + ("USQUESD is better than USQUE here: it propagates the rate with Euler's equations and the "
+                   "plant's total torque (an exact model in this simulation) and weighs the gyro as a noisy "
+                   "measurement, so it averages the gyro noise instead of integrating it; the paper found the "
+                   "two filters equal. "
+                   if th.get("usquesd", 1e9) < 0.8 * th.get("usque", 0) else ""))
     return "\n".join(lines + ([""] + notes if notes else []))
 
