@@ -93,3 +93,17 @@ def test_bindings_reach_only_the_components_they_are_meant_for(full_system):
     mds = {c.name: {v.name for v in read_model_description(str(full_system.fmus[c.model_identifier])).modelVariables}
            for c in ssp_gen.components()}
     assert ssp_gen.check_bindings(mds) == []
+
+
+def test_fmu_default_experiments_carry_the_same_step_sizes_as_the_hints(full_system):
+    from fmpy import read_model_description
+
+    for c in ssp_gen.components():
+        md = read_model_description(str(full_system.fmus[c.model_identifier]))
+        assert float(md.defaultExperiment.stepSize) == c.period_s, c.name
+
+
+def test_dynamic_scenario_detumbles_with_bdot_only():
+    root = etree.parse(str(ssp_gen.SSP_DIR / "dynamic.ssv")).getroot()
+    values = {p.get("name"): p[0].get("value") for p in root.iterfind(".//ssv:Parameter", ssp_gen.NS)}
+    assert float(values["k_rate_damp"]) == 0.0
