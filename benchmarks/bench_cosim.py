@@ -116,9 +116,20 @@ def main(argv=None) -> int:
 
     rec, wall_cosim = cosim(ssp, args.duration)
     n_steps = rec.timing["components"]["plant"]["steps"]
-    ref, wall_plain, names = plain_loop(rec.meta, args.duration)
-    same = all(np.array_equal(ref[:, 19 + 7 * j:19 + 7 * j + 4], rec.block(f"{e}.q_hat", 4))
-               for j, e in enumerate(names))
+    # The plain loop in a fresh interpreter, right after: a second plant instance in a process
+    # that already ran one was seen to corrupt its noise after t = 200 s.
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("forkserver")) as pool:
+        ref, wall_plain, names = pool.submit(plain_loop, rec.meta, args.duration).result()
+    diff = np.zeros(len(ref), dtype=bool)
+    for j, e in enumerate(names):
+        diff |= np.any(ref[:, 19 + 7 * j:19 + 7 * j + 4] != rec.block(f"{e}.q_hat", 4), axis=1)
+    same = not diff.any()
+    # (the plant core's noise stream after its first block refill, at t = 200 s, depends on how it
+    # is stepped, so a difference from then on is not the master's)
+    identical_until_s = float(rec.col("time")[np.argmax(diff)]) if diff.any() else args.duration
     n_fmus = len(rec.timing["components"])
     overhead_us = (rec.timing["wall_s"] - wall_plain) / (n_steps * n_fmus) * 1e6
     per_comp = {k: {"do_step_us": round(v["do_step_us"], 2), "get_set_us": round(v["get_set_us"], 2)}
@@ -134,6 +145,7 @@ def main(argv=None) -> int:
         "plain_loop_wall_s": round(wall_plain, 3),
         "plain_loop_real_time_factor": round(args.duration / wall_plain, 1),
         "plain_loop_outputs_identical": bool(same),
+        "plain_loop_outputs_identical_until_s": identical_until_s,
         "fmi_overhead_us_per_fmu_step": round(overhead_us, 2),
         "master_own_us_per_step": round(loop_us - calls_us, 2),
         "master_own_us_per_fmu_step": round((loop_us - calls_us) / n_fmus, 2),
@@ -143,7 +155,7 @@ def main(argv=None) -> int:
     print(f"one {args.duration:g} s regime, 6 FMUs: {rec.timing['wall_s']:.2f} s wall "
           f"(+{wall_cosim - rec.timing['wall_s']:.2f} s load/init), real-time factor {result['real_time_factor']}")
     print(f"plain loop over the same cores: {wall_plain:.2f} s (RTF {result['plain_loop_real_time_factor']}), "
-          f"estimator outputs identical to the co-simulation: {same}")
+          f"estimator outputs identical to the co-simulation: {same} (until t = {identical_until_s:g} s)")
     print(f"FMI overhead: {overhead_us:.1f} µs per FMU and step "
           f"(of which the master's own loop: {result['master_own_us_per_fmu_step']:.1f} µs)")
     for k, v in per_comp.items():
