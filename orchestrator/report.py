@@ -175,6 +175,15 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
         parts += ["Where ours differ from the paper's by more than a factor of two:", ""]
         parts += [f"- **{NAMES[e]}**: {EXPLAIN[e]}" for e in far4]
         parts.append("")
+    parts += ["### Propagation and the filters", "",
+              "In the paper the filters are 2.7 (dynamic) and 22 (nominal) times better than gyro propagation. "
+              "That gap does not follow from the sensors the paper states (shared/NOTES.md): with 1 Hz resets to "
+              "the truth, gyro propagation's error is the IAM-20380's angle random walk over at most 1 s (about "
+              "0.01°, in both regimes alike), and a filter can improve on it only inside each 1 s interval, with a "
+              "magnetometer that cannot observe the rotation about the field. With the paper's Table 2 tuning the "
+              "filters assume a gyro about 100 times quieter than the simulated one (σ_v = 2.06e-6 instead of "
+              "1.75e-4 rad/s^½), so they follow the gyro and equal propagation. The `consistent` tuning "
+              "(its own table below, when run) shows what filters matched to the sensors give.", ""]
     parts += ["### Eq. 27: each algorithm's RMSE θ_vect as a percentage of discretization's", "",
               percent_theta_md(results), "",
               "### Physics checks: filters against discretization, and the order of the algorithms", "",
