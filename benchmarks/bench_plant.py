@@ -107,7 +107,8 @@ def main():
         f"({c['us_per_step']:.1f} us/step)"
     )
     print(
-        f"FMU via fmpy (doStep + fmi2GetReal of {f['n_outputs']} outputs, buffers reused): {f['wall_s']:.2f} s "
+        f"FMU via fmpy (doStep + fmi2GetReal of {f['n_outputs']} outputs, buffers reused): "
+        f"{f['wall_s']:.2f} s "
         f"-> {f['rtf']:.0f}x real time ({f['us_per_step']:.1f} us/step; init {f['init_s']:.2f} s)"
     )
     print(

@@ -201,7 +201,7 @@ class PlantParams:
         return math.sqrt(MU_EARTH / self.semi_major_axis**3)
 
     def wheel_axes(self) -> np.ndarray:
-        """Columns are the wheel spin axes, B frame: w_i = [cb cos a_i, cb sin a_i, sb], a_i = 45 + 90 i deg."""
+        """Wheel spin axes as columns, B frame: w_i = [cb cos a_i, cb sin a_i, sb], a_i = 45 + 90 i deg."""
         b = self.rw_beta
         a = np.radians(45.0 + 90.0 * np.arange(4))
         return np.vstack([math.cos(b) * np.cos(a), math.cos(b) * np.sin(a), np.full(4, math.sin(b))])

@@ -24,7 +24,8 @@ class CubeSatPlant(VectorSlave):
         super().__init__(**kwargs)
         self.description = (
             "6U CubeSat in a circular LEO: environment torques, wheels and magnetorquers, 1 Hz ADCS "
-            "(Wahba SVD, Eq. 4 pointing / B-dot detumbling), LCT IAM-20380 gyro and RM-3100 magnetometer at 200 Hz"
+            "(Wahba SVD, Eq. 4 pointing / B-dot detumbling), "
+            "LCT IAM-20380 gyro and RM-3100 magnetometer at 200 Hz"
         )
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=800.0, step_size=0.005)
         from plant_src.plant import OUTPUTS  # light: the kernels compile at the first call only
