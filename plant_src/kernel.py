@@ -83,7 +83,8 @@ A_GYRO = 23  # gyro output (3)
 A_MAGN = 26  # magnetometer output (3)
 A_QADCS = 29  # telemetry attitude (4)
 A_WADCS = 33  # telemetry rate (3)
-N_AUX = 36
+A_NVEC = 36  # vector observations used by the last determination
+N_AUX = 37
 # ---- packed float state fs = [x (11) | aux | xg (3x4) | RK4 work (5x11)] -----------------------------
 FS_X = 0
 FS_AUX = 11
@@ -112,8 +113,19 @@ C_I, C_IINV, C_W, C_WPINV, C_PQ, C_MRES, C_PHI, C_G0, C_G1, C_GN, C_GBL, C_GBA, 
 )
 # ---- outputs out -----------------------------------------------------------------------------------
 O_Q, O_W, O_QADCS, O_WADCS, O_GYRO, O_MAGN, O_BREF, O_TORQUE, O_EPS = 0, 4, 7, 11, 14, 17, 20, 23, 26
-O_QDET, O_WDET, O_HW, O_TAUW, O_MTQ, O_RN, O_ECL, O_WSPD, O_TEXT = 29, 33, 36, 40, 44, 47, 50, 51, 55
-N_OUT = 58
+O_QDET, O_WDET, O_HW, O_TAUW, O_MTQ, O_RN, O_ECL, O_WSPD, O_TEXT, O_NVEC = (
+    29,
+    33,
+    36,
+    40,
+    44,
+    47,
+    50,
+    51,
+    55,
+    58,
+)
+N_OUT = 59
 N_RND_LCT = 6
 N_RND_ADCS = 22
 
@@ -409,6 +421,7 @@ def do_adcs(x, t_s, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, a
     period = pi[I_ADCS] * TICK
     q_prev = aux[A_QDET : A_QDET + 4].copy()
     a_det, ok = wahba_svd(bb, rr, ww, k)
+    aux[A_NVEC] = k if ok else 0
     if ok:
         q_det = align_hemisphere(quat_from_matrix(a_det), q_prev)
     else:
@@ -515,3 +528,4 @@ def write_outputs(x, tick, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, a
         out[O_RN + c] = r_n[c]
         out[O_TEXT + c] = tau_ext[c]
     out[O_ECL] = 1.0 if ecl else 0.0
+    out[O_NVEC] = aux[A_NVEC]

@@ -66,6 +66,12 @@ OUTPUTS = {
         "N.m",
         "environmental torque (GG + SRP + drag + magnetic incl. torquers), B frame",
     ),
+    "adcs_vectors": (
+        K.O_NVEC,
+        1,
+        "-",
+        "vector observations (sun, magnetometer, horizon, 2 stars) used by the last Wahba solution, 0 if none",
+    ),
 }
 
 

@@ -70,3 +70,19 @@ def test_dynamic_regime_detumbles_within_actuator_limits():
         "max |m|",
         np.abs(rec["m_mtq"]).max(),
     )
+
+
+def test_eclipse_turns_the_sun_sensor_off_and_determination_goes_on():
+    import math
+
+    # arg_lat0 = 194 deg: the default orbit enters the Earth's shadow after about a minute
+    p = CubeSatPlant(**scenario("nominal"), arg_lat0=math.radians(194.0))
+    ts, rec = p.run(300.0, 0.005, record=("eclipse", "adcs_vectors", "q_true", "q_det"))
+    k = np.arange(0, len(ts), 200)
+    ecl = rec["eclipse"][k, 0] > 0
+    assert ecl.mean() > 0.5 and not ecl.all()
+    nv = rec["adcs_vectors"][k, 0]
+    # in shadow: no sun vector (magnetometer + horizon + 2 stars at most); always >= 2 vectors
+    assert nv[ecl].max() <= 4 and nv[ecl].min() >= 2
+    know = np.degrees(error_angles(rec["q_true"][k], rec["q_det"][k]))
+    assert np.sqrt(np.mean(know[ecl & (ts[k] > 100)] ** 2)) < 0.2
