@@ -70,7 +70,7 @@ OUTPUTS = {
         K.O_NVEC,
         1,
         "-",
-        "vector observations (sun, magnetometer, horizon, 2 stars) used by the last Wahba solution, 0 if none",
+        "vector observations (sun, magnetometer, horizon, 2 stars) in the last Wahba solution, 0 if none",
     ),
 }
 
