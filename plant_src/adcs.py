@@ -15,7 +15,8 @@
   magnetometer samples, each axis saturated at the torquer limit; plus wheel rate damping
   ``u = -k I omega``.
 - Wheels: the commanded body torque ``u`` is produced by the motor torques solving
-  ``-W tau_m - omega x (W h_w) = u`` in the minimum-norm sense (``tau_m = -W^+ (u + omega x W h_w)``);
+  ``-W tau_m - omega x (W h_w) = u`` in the minimum-norm sense (``tau_m = -W^+ (u + omega x W h_w)``;
+  detumbling leaves out the gyroscopic term, see ``wheel_torques``);
   the vector is scaled down to respect the per-wheel torque limit and each wheel's torque is
   then cut so that its momentum stays within ``+-h_max`` over the control period.
 """
@@ -80,14 +81,22 @@ def pointing_law(a_bn, omega_b, a_ln, n_orbit, inertia, k1, k2, gain_form):
 
 
 @njit
-def wheel_torques(u_b, omega_b, h_w, w_axes, w_pinv, tau_max, h_max, period, tau_noise_normals, tau_noise):
-    """Motor torques (N.m, per wheel) producing the body torque ``u_b`` within the wheel limits."""
+def wheel_torques(
+    u_b, omega_b, h_w, w_axes, w_pinv, tau_max, h_max, period, tau_noise_normals, tau_noise, compensate
+):
+    """Motor torques (N.m, per wheel) producing the body torque ``u_b`` within the wheel limits.
+
+    ``compensate``: also cancel the wheels' gyroscopic torque ``omega x W h_w`` (pointing mode).
+    Detumbling does not: held for a whole control period while the body turns fast, that term
+    is stale and feeds wheel torque noise back into the wheel momentum.
+    """
     nw = w_axes.shape[1]
     hb = w_axes @ h_w
     rhs = np.empty(3)
-    rhs[0] = u_b[0] + omega_b[1] * hb[2] - omega_b[2] * hb[1]
-    rhs[1] = u_b[1] + omega_b[2] * hb[0] - omega_b[0] * hb[2]
-    rhs[2] = u_b[2] + omega_b[0] * hb[1] - omega_b[1] * hb[0]
+    k = 1.0 if compensate else 0.0
+    rhs[0] = u_b[0] + k * (omega_b[1] * hb[2] - omega_b[2] * hb[1])
+    rhs[1] = u_b[1] + k * (omega_b[2] * hb[0] - omega_b[0] * hb[2])
+    rhs[2] = u_b[2] + k * (omega_b[0] * hb[1] - omega_b[1] * hb[0])
     tau = -(w_pinv @ rhs)
     big = 0.0
     for i in range(nw):

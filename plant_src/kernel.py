@@ -452,7 +452,17 @@ def do_adcs(x, t_s, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, a
         a_ln = lvlh_matrix(r_n, v_n)
         u = pointing_law(a_det, w_det, a_ln, pf[F_N], inertia, pf[F_K1], pf[F_K2], pi[I_GAINFORM])
         tau = wheel_torques(
-            u, w_det, h_w, w_axes, w_pinv, pf[F_TAUMAX], pf[F_HMAX], period, rn[18:22], pf[F_TAUNOISE]
+            u,
+            w_det,
+            h_w,
+            w_axes,
+            w_pinv,
+            pf[F_TAUMAX],
+            pf[F_HMAX],
+            period,
+            rn[18:22],
+            pf[F_TAUNOISE],
+            True,
         )
         for c in range(4):
             aux[A_TAU + c] = tau[c]
@@ -469,7 +479,17 @@ def do_adcs(x, t_s, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, a
             aux[A_MTQ + c] = m[c]
         u = -pf[F_KRD] * (inertia @ w_det)
         tau = wheel_torques(
-            u, w_det, h_w, w_axes, w_pinv, pf[F_TAUMAX], pf[F_HMAX], period, rn[18:22], pf[F_TAUNOISE]
+            u,
+            w_det,
+            h_w,
+            w_axes,
+            w_pinv,
+            pf[F_TAUMAX],
+            pf[F_HMAX],
+            period,
+            rn[18:22],
+            pf[F_TAUNOISE],
+            False,
         )
         for c in range(4):
             aux[A_TAU + c] = tau[c]

@@ -131,7 +131,12 @@ class PlantParams:
         "1 = multiplied by the inertia matrix, u = I(-k1 w_e - k2 (Ae^T-Ae)^v) + w x Iw",
         "int",
     )
-    k_rate_damp: float = _p(0.1, "1/s", "wheel rate-damping gain of the detumbling mode, u = -k I w")
+    k_rate_damp: float = _p(
+        0.006,
+        "1/s",
+        "wheel rate-damping gain of the detumbling mode, u = -k I w (0.006: |w| < 0.01 rad/s after "
+        "~560 s, the paper's Fig. 7 time scale; B-dot alone leaves 0.33 rad/s at 800 s)",
+    )
 
     # -- ADCS sensors -------------------------------------------------------------------------------
     sun_sigma: float = _p(
