@@ -81,3 +81,23 @@ def test_initial_outputs_are_the_t0_values():
     assert p.adcs_count == 1
     p.advance(0.5)
     assert p.adcs_count == 2
+
+
+def test_adcs_knowledge_selects_true_or_determined_telemetry():
+    for know in (0, 1):
+        p = CubeSatPlant(adcs_knowledge=know, seed=3)
+        q_at_update = None
+        for i in range(400):  # 2 s at 5 ms; updates at t = 1 s and 2 s
+            p.advance(0.005)
+            if p.tick % 1_000_000 == 0:
+                q_at_update = p.output("q_true" if know == 0 else "q_det")
+                w_at_update = p.output("omega_true" if know == 0 else "omega_det")
+                np.testing.assert_array_equal(p.output("q_adcs"), q_at_update)
+                np.testing.assert_array_equal(p.output("omega_adcs"), w_at_update)
+        assert p.adcs_count == 3
+        # held between updates, while the truth moves on
+        p.advance(0.5)
+        np.testing.assert_array_equal(p.output("q_adcs"), q_at_update)
+        assert not np.array_equal(p.output("q_true"), q_at_update)
+    # the determined attitude differs from the truth by the knowledge error only (< 1 deg)
+    assert 0 < error_angle(p.output("q_det"), p.output("q_true")) < np.radians(1.0)

@@ -149,3 +149,17 @@ def test_bad_parameter_is_an_error_not_a_crash(unzipped):
     with pytest.raises(FMICallException):
         f.exitInitializationMode()
     f.freeInstance()
+
+
+def test_scenario_parameters_are_fmu_parameters(fmu_path):
+    from plant_src.scenarios import SCENARIOS
+
+    md = read_model_description(fmu_path)
+    names = {x.name for x in md.modelVariables if x.causality == "parameter"}
+    for sc in SCENARIOS.values():
+        for k, v in sc.items():
+            assert (
+                (k in names)
+                if not isinstance(v, list)
+                else all(f"{k}[{i + 1}]" in names for i in range(len(v)))
+            )
