@@ -42,6 +42,24 @@ def bench_core() -> dict:
     return {"first_call_s": first, "wall_s": wall, "rtf": T_END / wall, "us_per_step": wall / n * 1e6}
 
 
+def bench_cold_compile() -> float:
+    """Construction plus first step in a fresh process with an empty numba cache (a first-ever load)."""
+    import os
+    import subprocess
+    import tempfile
+
+    code = (
+        "import time; t = time.perf_counter(); from plant_src.plant import CubeSatPlant; "
+        "p = CubeSatPlant(); p.advance(0.005); print(time.perf_counter() - t)"
+    )
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "LCT_NUMBA_CACHE_DIR": cache}
+        out = subprocess.run(
+            [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=True
+        )
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def bench_fmu(convenience: bool) -> dict:
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
@@ -101,7 +119,8 @@ def main():
         "fmu_fmpy_getReal_list": bench_fmu(True),
     }
     c, f, g = res["core"], res["fmu_fmpy_buffers"], res["fmu_fmpy_getReal_list"]
-    print(f"numba first call (compile or cache load) + construction: {c['first_call_s']:.2f} s")
+    print(f"numba cold compile (empty cache) + construction + first step: {res['cold_compile_s']:.1f} s")
+    print(f"numba cache load + construction + first step: {c['first_call_s']:.2f} s")
     print(
         f"core alone:            {c['wall_s']:.2f} s wall for {T_END:.0f} s  -> {c['rtf']:.0f}x real time "
         f"({c['us_per_step']:.1f} us/step)"

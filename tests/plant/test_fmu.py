@@ -163,3 +163,19 @@ def test_scenario_parameters_are_fmu_parameters(fmu_path):
                 if not isinstance(v, list)
                 else all(f"{k}[{i + 1}]" in names for i in range(len(v)))
             )
+
+
+def test_a_1ms_communication_step_keeps_the_sensors_at_200Hz(unzipped):
+    a = _Inst(unzipped, "ms")
+    vr_g = [a.vr[f"omega_gyro[{i}]"] for i in (1, 2, 3)]
+    seen = []
+    for _ in range(2000):  # 2 s
+        a.f.doStep(currentCommunicationPoint=a.t, communicationStepSize=0.001)
+        a.t += 0.001
+        seen.append(a.f.getReal(vr_g))
+    seen = np.array(seen)
+    changes = np.count_nonzero(np.any(np.diff(seen, axis=0) != 0, axis=1))
+    assert 380 <= changes <= 400  # a new sample every 5th step (ties of quantised values aside)
+    assert a.count() == 3
+    a.f.terminate()
+    a.f.freeInstance()
