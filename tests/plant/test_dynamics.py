@@ -29,11 +29,14 @@ def test_torque_free_conservation_and_step_halving():
     e0, h0 = _invariants(p1, np.array([0, 0, 0, 1.0]), np.array(DYN_OMEGA0))
     for p in (p1, p2):
         e, h = _invariants(p, p.output("q_true"), p.output("omega_true"))
+        dh = np.linalg.norm(h) / np.linalg.norm(h0) - 1
+        print(f"torque-free 800 s: dE/E = {e / e0 - 1:.2e}, d|H|/|H| = {dh:.2e}")
         assert abs(e / e0 - 1) < 1e-9, e / e0 - 1
         assert abs(np.linalg.norm(h) / np.linalg.norm(h0) - 1) < 1e-9
         # the inertial momentum vector itself stays put (the kinematics are consistent with Euler)
         assert np.linalg.norm(h - h0) / np.linalg.norm(h0) < 1e-8
     d = error_angle(p1.output("q_true"), p2.output("q_true"))
+    print(f"step halving (5 ms -> 2.5 ms) changes the final attitude by {d:.2e} rad")
     assert d < 1e-6, d
     assert p1.adcs_count == 801
 
@@ -87,7 +90,7 @@ def test_adcs_knowledge_selects_true_or_determined_telemetry():
     for know in (0, 1):
         p = CubeSatPlant(adcs_knowledge=know, seed=3)
         q_at_update = None
-        for i in range(400):  # 2 s at 5 ms; updates at t = 1 s and 2 s
+        for _ in range(400):  # 2 s at 5 ms; updates at t = 1 s and 2 s
             p.advance(0.005)
             if p.tick % 1_000_000 == 0:
                 q_at_update = p.output("q_true" if know == 0 else "q_det")

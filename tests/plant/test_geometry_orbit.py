@@ -51,6 +51,7 @@ def test_orbit_period_and_two_body_motion():
     # the time at which the argument of latitude returns (the period) to 1e-6 relative
     ts = np.linspace(0.999 * t_kepler, 1.001 * t_kepler, 20001)
     d = [np.linalg.norm(_rv(p, t)[0] - r0) for t in ts]
+    print("orbit period: closest return at", ts[int(np.argmin(d))], "s; Kepler", t_kepler, "s")
     assert abs(ts[int(np.argmin(d))] / t_kepler - 1) < 1e-6
 
 

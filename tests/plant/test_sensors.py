@@ -28,9 +28,11 @@ def test_gyro_at_rest_noise_arw_quantisation():
     g = rec["omega_gyro"][1:] / DPS  # deg/s, 200 000 samples per axis
     std = g.std(axis=0)
     expected = 0.01 * math.sqrt(200.0)  # 0.141 deg/s: ND sqrt(1/T)
+    print("gyro per-sample std [deg/s]:", std, "expected", expected)
     assert np.all(np.abs(std / expected - 1) < 0.05), std
     for c in range(3):
         arw = _allan(g[:, c], 0.005, 200) * math.sqrt(1.0)  # N = sigma(tau) sqrt(tau), tau = 1 s
+        print("gyro ARW from Allan deviation at 1 s [deg/s/sqrt(Hz)]:", arw)
         assert abs(arw / 0.01 - 1) < 0.10, arw
     counts = g * 131.0
     np.testing.assert_allclose(counts, np.round(counts), atol=1e-9)  # 1/131 deg/s steps
@@ -50,6 +52,7 @@ def test_gyro_saturates_at_250_dps_and_passes_a_constant_rate_in_the_lct_frame()
         w0[axis] = 0.3
         _, _, rec = _record(5.0, omega0=w0)
         mean = rec["omega_gyro"][1:, axis].mean()
+        print("gyro gain, LCT axis", axis, ":", mean / (sign * 0.3))
         assert abs(mean - sign * 0.3) < 4 * 0.141 * DPS / math.sqrt(1000) + 1e-4, (axis, mean)
 
 
@@ -60,6 +63,7 @@ def test_magnetometer_noise_quantisation_range():
     true_l = np.array([r @ attitude_matrix(q) @ b for q, b in zip(rec["q_true"], rec["b_ref"])])
     res = rec["b_magn"][1:] - true_l[1:]
     sigma = math.sqrt(20e-9**2 + 26e-9**2 / 12)  # white noise plus uniform quantisation error
+    print("magnetometer residual std [nT]:", res.std(axis=0) * 1e9, "expected", sigma * 1e9)
     assert np.all(np.abs(res.std(axis=0) / sigma - 1) < 0.05), res.std(axis=0)
     q = rec["b_magn"] / 26e-9
     np.testing.assert_allclose(q, np.round(q), atol=1e-6)
@@ -83,4 +87,5 @@ def test_field_magnitude_along_a_whole_orbit():
     g.ensure(5800.0)
     mag = np.linalg.norm(g.values, axis=1)
     # dipole-like field at 522 km: ~ 24 uT at the equator to ~ 48 uT over the poles
+    print("|B| along one orbit [uT]: min", mag.min() * 1e6, "max", mag.max() * 1e6)
     assert 18e-6 < mag.min() < 28e-6 and 40e-6 < mag.max() < 55e-6

@@ -32,6 +32,7 @@ def test_gravity_gradient_closed_form_at_random_attitudes():
     a = p.semi_major_axis
     n2 = MU_EARTH / a**3
     w_axes = p.wheel_axes()
+    worst = 0.0
     for q in Rotation.random(200, random_state=3).as_quat():
         r_n = rng.normal(size=3)
         r_n *= a / np.linalg.norm(r_n)
@@ -40,6 +41,7 @@ def test_gravity_gradient_closed_form_at_random_attitudes():
         expected = 3 * n2 * np.cross(rh, inertia @ rh)
         got = gravity_gradient(r_b, inertia, MU_EARTH)
         assert np.linalg.norm(got - expected) <= 1e-12 * np.linalg.norm(expected)
+        worst = max(worst, np.linalg.norm(got - expected) / np.linalg.norm(expected))
         # the copy inlined in the dynamics: I domega/dt = tau_gg at rest, no wheels, no dipole
         x = np.r_[q, np.zeros(3), np.zeros(4)]
         dx = np.empty(11)
@@ -58,6 +60,7 @@ def test_gravity_gradient_closed_form_at_random_attitudes():
             dx,
         )
         assert np.linalg.norm(inertia @ dx[4:7] - expected) <= 1e-12 * np.linalg.norm(expected)
+    print("gravity gradient: worst relative error over 200 attitudes", worst)
 
 
 def test_gravity_gradient_magnitude_for_this_cubesat():
@@ -129,5 +132,6 @@ def test_igrf_grid_against_ppigrf_within_1nT():
         ref, _ = _ppigrf_eci(r, p.epoch_jd + t / 86400.0, year)
         got = np.empty(3)
         igrf_interp(grid.values, grid.dt, t, got)
+        print(f"IGRF grid vs ppigrf at t = {t} s: {np.linalg.norm(got - ref) * 1e9:.3f} nT")
         assert np.linalg.norm(got - ref) < 1e-9, (t, np.linalg.norm(got - ref))
         assert 15e-6 < np.linalg.norm(got) < 60e-6
