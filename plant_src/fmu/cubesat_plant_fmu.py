@@ -77,12 +77,11 @@ class CubeSatPlant(VectorSlave):
         from plant_src.plant import CubeSatPlant as Core
 
         self.core = Core(self._plant_params())
-        self._write()
+        # the core writes its outputs straight into the FMU's value array (same layout)
+        self._r[self._out] = self.core.out
+        self.core.out = self._r[self._out]
+        self.adcs_count = self.core.adcs_count
 
     def step(self, t, h):
         self.core.advance(h)
-        self._write()
-
-    def _write(self):
-        self._r[self._out] = self.core.out
         self.adcs_count = self.core.adcs_count

@@ -9,6 +9,10 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
+# imported before the build: orchestrator.build imports the FMU script from a temporary staging
+# folder and leaves that folder's packages in sys.modules, so later first imports would fail
+from plant_src.scenarios import SCENARIOS
+
 pytestmark = pytest.mark.fmu
 
 ICD_OUTPUTS = {
@@ -152,8 +156,6 @@ def test_bad_parameter_is_an_error_not_a_crash(unzipped):
 
 
 def test_scenario_parameters_are_fmu_parameters(fmu_path):
-    from plant_src.scenarios import SCENARIOS
-
     md = read_model_description(fmu_path)
     names = {x.name for x in md.modelVariables if x.causality == "parameter"}
     for sc in SCENARIOS.values():
