@@ -114,6 +114,7 @@ def main():
     res = {
         "stop_time_s": T_END,
         "step_s": H,
+        "cold_compile_s": bench_cold_compile(),
         "core": bench_core(),
         "fmu_fmpy_buffers": bench_fmu(False),
         "fmu_fmpy_getReal_list": bench_fmu(True),

@@ -94,7 +94,12 @@ class PlantParams:
     # -- orbit (paper: circular, 522.17 km; sun-synchronous) --------------------------------------
     altitude: float = _p(522.17e3, "m", "circular orbit altitude above R_E = 6378.137 km")
     inclination: float = _p(math.radians(97.5), "rad", "orbit inclination (sun-synchronous)")
-    raan: float = _p(math.radians(30.0), "rad", "right ascension of the ascending node at epoch")
+    raan: float = _p(
+        math.radians(30.0),
+        "rad",
+        "right ascension of the ascending node at epoch (default: Sun beta angle -65 deg, 25 deg from "
+        "the star tracker boresight in LVLH pointing, so the tracker is blinded in daylight)",
+    )
     arg_lat0: float = _p(0.0, "rad", "argument of latitude at epoch")
     epoch_jd: float = _p(
         2460857.5, "d", "epoch, Julian date UTC (default 2025-06-30 00:00 UTC, inside IGRF-14)"
