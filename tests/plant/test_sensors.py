@@ -89,3 +89,50 @@ def test_field_magnitude_along_a_whole_orbit():
     # dipole-like field at 522 km: ~ 24 uT at the equator to ~ 48 uT over the poles
     print("|B| along one orbit [uT]: min", mag.min() * 1e6, "max", mag.max() * 1e6)
     assert 18e-6 < mag.min() < 28e-6 and 40e-6 < mag.max() < 55e-6
+
+
+def test_gyro_discretisation_matches_a_fine_continuous_simulation():
+    """The exact (matrix-exponential) cascade equals scipy's lsim of H2(131 (H1 w + n)) on a fine grid."""
+    from scipy import signal
+
+    from plant_src.sensors import gyro_discretisation, gyro_sample
+
+    T = 0.005
+    k = 131.0 * 180.0 / math.pi
+    wn1, wn2, z = 2 * math.pi * 1000.0, 2 * math.pi * 177.0, math.sqrt(0.5)
+    phi, g0, g1, gn = gyro_discretisation(T, wn1, z, wn2, z, k)
+    rng = np.random.default_rng(4)
+    n_s = 40
+    w_samples = np.cumsum(rng.normal(0, 0.05, n_s + 1))  # rad/s at the sample times, linear in between
+    noise = rng.normal(0, 0.002, n_s + 1)  # rad/s, held over each sample interval
+    # continuous reference on a 5 us grid
+    sub = 1000
+    t = np.arange(n_s * sub + 1) * (T / sub)
+    w_t = np.interp(t, np.arange(n_s + 1) * T, w_samples)
+    n_t = noise[np.minimum((t / T + 1e-9).astype(int), n_s)]
+    h1 = signal.lti([wn1**2], [1, 2 * z * wn1, wn1**2])
+    _, y1, _ = signal.lsim(h1, w_t, t)
+    h2 = signal.lti([wn2**2], [1, 2 * z * wn2, wn2**2])
+    _, y2, _ = signal.lsim(h2, k * (y1 + n_t), t)
+    # discrete recursion from rest, without the rounding: use a huge count range and read the state
+    xg = np.zeros((3, 4))
+    out = np.empty(3)
+    ref = y2[::sub]
+    worst = 0.0
+    for i in range(n_s):
+        gyro_sample(
+            xg,
+            np.full(3, w_samples[i]),
+            np.full(3, w_samples[i + 1]),
+            np.full(3, noise[i]),
+            phi,
+            g0,
+            g1,
+            gn,
+            1e12,
+            k,
+            out,
+        )
+        worst = max(worst, abs(xg[0, 2] - ref[i + 1]))
+    print(f"gyro cascade: exact discretisation vs 5 us lsim, worst difference {worst:.2e} counts")
+    assert worst < 0.05  # counts; an output count step is 1
