@@ -86,3 +86,17 @@ def test_eclipse_turns_the_sun_sensor_off_and_determination_goes_on():
     assert nv[ecl].max() <= 4 and nv[ecl].min() >= 2
     know = np.degrees(error_angles(rec["q_true"][k], rec["q_det"][k]))
     assert np.sqrt(np.mean(know[ecl & (ts[k] > 100)] ** 2)) < 0.2
+
+
+def test_literal_eq4_gains_are_unstable_at_1Hz_and_the_inertia_scaled_ones_are_not():
+    """Why gain_form = 1 is the default: with k1 in N.m.s the Z rate loop (I_z = 0.033) at 1 Hz
+    has the discrete pole 1 - k1 T / I_z = -1.4; the wheels then limit-cycle at their torque limit."""
+    pp = PlantParams()
+    assert 1 - pp.k1 * 1.0 / pp.inertia[2, 2] < -1
+    res = {}
+    for form in (0, 1):
+        p = CubeSatPlant(**scenario("nominal"), gain_form=form)
+        ts, rec = p.run(400.0, 0.005, record=("eps_adcs",))
+        res[form] = np.degrees(np.sqrt(np.mean(rec["eps_adcs"][ts >= 200] ** 2, axis=0)))
+    print("eps RMSE 200-400 s [deg]: literal gains", res[0], "inertia-scaled", res[1])
+    assert res[0][2] > 1.0 and res[1].max() < 0.3
