@@ -328,9 +328,9 @@ class CubeSatPlant:
         if t1 / TICKS_PER_S > self.igrf.t_end - self.igrf.dt:
             self.igrf.ensure(t1 / TICKS_PER_S + self.igrf.dt)
         self._igrf_values = self.igrf.values
-        # the next tick at which any of the three runs out (samples in (t0, t1] must fit the rows left)
-        lim_l = (t1 // lct + len(self.rnd_lct) - int(self.ist[K.S_RL]) + 1) * lct
-        lim_a = (t1 // adcs + len(self.rnd_adcs) - int(self.ist[K.S_RA]) + 1) * adcs
+        # the first tick T that the rows left now do not cover: the samples in (t0, T] must fit them
+        lim_l = (t0 // lct + len(self.rnd_lct) - int(self.ist[K.S_RL]) + 1) * lct
+        lim_a = (t0 // adcs + len(self.rnd_adcs) - int(self.ist[K.S_RA]) + 1) * adcs
         lim_g = int((self.igrf.t_end - self.igrf.dt) * TICKS_PER_S)
         self._lim = min(lim_l, lim_a, lim_g)
 

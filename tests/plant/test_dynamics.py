@@ -104,3 +104,19 @@ def test_adcs_knowledge_selects_true_or_determined_telemetry():
         assert not np.array_equal(p.output("q_true"), q_at_update)
     # the determined attitude differs from the truth by the knowledge error only (< 1 deg)
     assert 0 < error_angle(p.output("q_det"), p.output("q_true")) < np.radians(1.0)
+
+
+def test_random_blocks_refill_without_overrun_and_independent_of_the_step(monkeypatch):
+    """Tiny random blocks force many refills: results must equal those of a single big block."""
+    import plant_src.plant as plant_mod
+
+    ref = CubeSatPlant(seed=11, control_mode=1)
+    ref.run(12.0, 0.005, record=())
+    monkeypatch.setattr(plant_mod, "_BLOCK_LCT", 7)
+    monkeypatch.setattr(plant_mod, "_BLOCK_ADCS", 2)
+    for h in (0.005, 0.025, 1.0):
+        p = CubeSatPlant(seed=11, control_mode=1)
+        for _ in range(int(round(12.0 / h))):
+            p.advance(h)
+            assert p.ist[1] >= 0 and p.ist[2] <= len(p.rnd_lct) and p.ist[3] <= len(p.rnd_adcs)
+        np.testing.assert_array_equal(p.out, ref.out)
