@@ -15,12 +15,12 @@ import numpy as np
 
 from lct_common.attitude import align_hemisphere, attitude_matrix, quat_from_matrix, quat_propagate
 from lct_common.jit import njit
-from plant_src.adcs import bdot_dipole, pointing_error, pointing_law, wahba_svd, wheel_torques
+from plant_src.adcs import bdot_dipole, pointing_law, wahba_svd, wheel_torques
 from plant_src.dynamics import rk4_step
 from plant_src.environment import igrf_interp, in_eclipse, sun_position
 from plant_src.orbit import lvlh_matrix, orbit_rv
 from plant_src.sensors import gyro_sample, magn_sample, noisy_direction
-from plant_src.torques import drag_torque, gravity_gradient, magnetic_torque, srp_torque
+from plant_src.torques import drag_torque_add, srp_torque_add
 
 TICK = 1e-6
 """Seconds per tick."""
@@ -92,7 +92,9 @@ FS_XG = FS_AUX + N_AUX
 FS_WORK = FS_XG + 12
 FS_ENV = FS_WORK + 55
 N_ENV = 18
-N_FS = FS_ENV + N_ENV
+FS_SCR = FS_ENV + N_ENV
+N_SCR = 32
+N_FS = FS_SCR + N_SCR
 # env cache: [tick, r_n(3), v_n(3), b_n(3), sun_n(3), eclipse, tau_slow(3), tau valid]
 E_TICK, E_R, E_V, E_B, E_SUN, E_ECL, E_TAU, E_TAUOK = 0, 1, 4, 7, 10, 13, 14, 17
 # ---- packed constants fc ---------------------------------------------------------------------------
@@ -128,6 +130,29 @@ O_QDET, O_WDET, O_HW, O_TAUW, O_MTQ, O_RN, O_ECL, O_WSPD, O_TEXT, O_NVEC = (
 N_OUT = 59
 N_RND_LCT = 6
 N_RND_ADCS = 22
+
+
+@njit
+def att_into(q, a):
+    """Attitude matrix A(q) (inertial to body) written into the 3x3 array ``a``."""
+    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
+    a[0, 0] = q1 * q1 - q2 * q2 - q3 * q3 + q4 * q4
+    a[0, 1] = 2.0 * (q1 * q2 + q3 * q4)
+    a[0, 2] = 2.0 * (q1 * q3 - q2 * q4)
+    a[1, 0] = 2.0 * (q1 * q2 - q3 * q4)
+    a[1, 1] = -q1 * q1 + q2 * q2 - q3 * q3 + q4 * q4
+    a[1, 2] = 2.0 * (q2 * q3 + q1 * q4)
+    a[2, 0] = 2.0 * (q1 * q3 + q2 * q4)
+    a[2, 1] = 2.0 * (q2 * q3 - q1 * q4)
+    a[2, 2] = -q1 * q1 - q2 * q2 + q3 * q3 + q4 * q4
+
+
+@njit
+def mv3_into(a, v, out):
+    """out = a v for a 3x3 matrix (no allocation)."""
+    v0, v1, v2 = v[0], v[1], v[2]
+    for r in range(3):
+        out[r] = a[r, 0] * v0 + a[r, 1] * v1 + a[r, 2] * v2
 
 
 @njit
@@ -184,43 +209,49 @@ def _env_cached(tick, env, pf, pq, igrf):
 
 
 @njit
-def _tau_cached(tick, env, x, pf, pq, surfaces):
+def _tau_cached(tick, env, x, pf, pq, surfaces, scr):
     """SRP + drag torque at ``tick`` for the state ``x`` of that tick (cached with the environment)."""
     if env[E_TAUOK] == 0.0:
         _slow_torques(
             x,
-            tick * TICK,
             pf,
-            pq,
             surfaces,
             env[E_R : E_R + 3],
             env[E_V : E_V + 3],
             env[E_SUN : E_SUN + 3],
             env[E_ECL] != 0.0,
             env[E_TAU : E_TAU + 3],
+            scr,
         )
         env[E_TAUOK] = 1.0
 
 
 @njit
-def _slow_torques(x, t_s, pf, pq, surfaces, r_n, v_n, sun_n, eclipse, out):
-    """SRP + drag torque (B frame) at the state ``x``."""
-    a = attitude_matrix(x[:4])
-    sn = math.sqrt(sun_n[0] ** 2 + sun_n[1] ** 2 + sun_n[2] ** 2)
+def _slow_torques(x, pf, surfaces, r_n, v_n, sun_n, eclipse, out, scr):
+    """SRP + drag torque (B frame) at the state ``x`` into ``out`` (``scr``: scratch, no allocation)."""
+    a = scr[0:9].reshape((3, 3))
+    att_into(x, a)
+    tmp = scr[18:21]
+    vb = scr[21:24]
     dsx = sun_n[0] - r_n[0]
     dsy = sun_n[1] - r_n[1]
     dsz = sun_n[2] - r_n[2]
     d = math.sqrt(dsx * dsx + dsy * dsy + dsz * dsz)
-    s_unit = np.array([dsx / d, dsy / d, dsz / d])
-    s_b = mv3(a, s_unit)
+    tmp[0] = dsx / d
+    tmp[1] = dsy / d
+    tmp[2] = dsz / d
+    mv3_into(a, tmp, vb)  # Sun direction, B
     p = 0.0 if eclipse else pf[F_PSUN] * (1.495978707e11 / d) ** 2
-    _ = sn
+    out[0] = 0.0
+    out[1] = 0.0
+    out[2] = 0.0
+    srp_torque_add(vb, p, surfaces, out)
     we = pf[F_WE]
-    v_rel = np.array([v_n[0] + we * r_n[1], v_n[1] - we * r_n[0], v_n[2]])
-    t1 = srp_torque(s_b, p, surfaces)
-    t2 = drag_torque(mv3(a, v_rel), pf[F_RHO], pf[F_CD], surfaces)
-    for c in range(3):
-        out[c] = t1[c] + t2[c]
+    tmp[0] = v_n[0] + we * r_n[1]  # velocity relative to the co-rotating atmosphere
+    tmp[1] = v_n[1] - we * r_n[0]
+    tmp[2] = v_n[2]
+    mv3_into(a, tmp, vb)
+    drag_torque_add(vb, pf[F_RHO], pf[F_CD], surfaces, out)
 
 
 @njit
@@ -255,6 +286,7 @@ def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
     mu_gg = pf[F_MU] if dist else 0.0
     with_env = dist or mode == 2
     env = fs[FS_ENV : FS_ENV + N_ENV]
+    scr = fs[FS_SCR : FS_SCR + N_SCR]
     zero3 = np.zeros(3)
     m_dip = np.empty(3)
     while t < t1:
@@ -263,7 +295,7 @@ def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
             t_next = t1
         _env_cached(t, env, pf, pq, igrf)
         if dist:
-            _tau_cached(t, env, x, pf, pq, surfaces)
+            _tau_cached(t, env, x, pf, pq, surfaces, scr)
             tau_slow = env[E_TAU : E_TAU + 3]
         else:
             tau_slow = zero3
@@ -303,25 +335,25 @@ def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
                 ist,
                 rnd_lct,
                 env[E_B : E_B + 3],
+                scr,
             )
         if t % adcs == 0:
             do_adcs(
                 x, t * TICK, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, aux, ist, rnd_adcs
             )
     ist[S_T] = t
-    write_outputs(x, t, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out, env)
+    write_outputs(x, t, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out, env, scr)
 
 
 @njit
-def do_lct(x, t_s, pf, pq, igrf, phi, g0, g1, gn, gyro_bias_l, aux, xg, ist, rnd_lct, b_n):
-    """LCT gyroscope and magnetometer samples at ``t_s`` (paper Table 1, Eq. 5)."""
+def do_lct(x, t_s, pf, pq, igrf, phi, g0, g1, gn, gyro_bias_l, aux, xg, ist, rnd_lct, b_n, scr):
+    """LCT gyroscope and magnetometer samples at ``t_s`` (paper Table 1, Eq. 5); no allocation."""
     j = ist[S_RL]
     ist[S_RL] = j + 1
-    w_l = np.empty(3)
+    w_l = scr[24:27]
     w_l[0] = -x[4] + gyro_bias_l[0]  # R_LCT<-B = diag(-1, -1, 1)
     w_l[1] = -x[5] + gyro_bias_l[1]
     w_l[2] = x[6] + gyro_bias_l[2]
-    g_out = np.empty(3)
     gyro_sample(
         xg,
         aux[A_WLPREV : A_WLPREV + 3],
@@ -333,18 +365,18 @@ def do_lct(x, t_s, pf, pq, igrf, phi, g0, g1, gn, gyro_bias_l, aux, xg, ist, rnd
         gn,
         pf[F_GMAX],
         pf[F_GCNT],
-        g_out,
+        aux[A_GYRO : A_GYRO + 3],
     )
     for c in range(3):
-        aux[A_GYRO + c] = g_out[c]
         aux[A_WLPREV + c] = w_l[c]
         aux[A_NPREV + c] = pf[F_GSIG] * rnd_lct[j, c]
-    b_b = mv3(attitude_matrix(x[:4]), b_n)
-    b_l = np.array([-b_b[0], -b_b[1], b_b[2]])
-    m_out = np.empty(3)
-    magn_sample(b_l, rnd_lct[j, 3:6], pf[F_MAGNSIG], pf[F_MAGNRES], pf[F_MAGNRANGE], m_out)
-    for c in range(3):
-        aux[A_MAGN + c] = m_out[c]
+    a = scr[0:9].reshape((3, 3))
+    att_into(x, a)
+    b_l = scr[27:30]
+    mv3_into(a, b_n, b_l)
+    b_l[0] = -b_l[0]
+    b_l[1] = -b_l[1]
+    magn_sample(b_l, rnd_lct[j, 3:6], pf[F_MAGNSIG], pf[F_MAGNRES], pf[F_MAGNRANGE], aux[A_MAGN : A_MAGN + 3])
 
 
 @njit
@@ -501,51 +533,94 @@ def do_adcs(x, t_s, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, a
 
 
 @njit
-def write_outputs(x, tick, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out, env):
-    """All outputs at ``tick`` (state ``x`` at that time); ``env`` is the environment cache."""
+def write_outputs(x, tick, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out, env, scr):
+    """All outputs at ``tick`` (state ``x`` at that time); ``env``: environment cache, ``scr``: scratch."""
     _env_cached(tick, env, pf, pq, igrf)
     r_n = env[E_R : E_R + 3]
     v_n = env[E_V : E_V + 3]
     b_n = env[E_B : E_B + 3]
     ecl = env[E_ECL] != 0.0
     dist = pi[I_DIST] != 0
-    a = attitude_matrix(x[:4])
-    tau_ext = np.zeros(3)
+    a = scr[0:9].reshape((3, 3))
+    att_into(x, a)
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
     if dist:
-        _tau_cached(tick, env, x, pf, pq, surfaces)
-        tau_ext += env[E_TAU : E_TAU + 3]
-        tau_ext += gravity_gradient(mv3(a, r_n), inertia, pf[F_MU])
-    m = aux[A_MTQ : A_MTQ + 3].copy()
-    if dist:
-        m += m_res
+        _tau_cached(tick, env, x, pf, pq, surfaces, scr)
+        tx, ty, tz = env[E_TAU], env[E_TAU + 1], env[E_TAU + 2]
+        # gravity gradient 3 mu / |r|^5 r_B x (I r_B)
+        rb = scr[18:21]
+        mv3_into(a, r_n, rb)
+        ir = scr[21:24]
+        mv3_into(inertia, rb, ir)
+        rn2 = rb[0] * rb[0] + rb[1] * rb[1] + rb[2] * rb[2]
+        c = 3.0 * pf[F_MU] / (rn2 * rn2 * math.sqrt(rn2))
+        tx += c * (rb[1] * ir[2] - rb[2] * ir[1])
+        ty += c * (rb[2] * ir[0] - rb[0] * ir[2])
+        tz += c * (rb[0] * ir[1] - rb[1] * ir[0])
     if dist or pi[I_MODE] == 2:
-        tau_ext += magnetic_torque(m, mv3(a, b_n))
-    w = x[4:7]
-    hb = mv_n(w_axes, x[7:11])
-    wt = mv_n(w_axes, aux[A_TAU : A_TAU + 4])
+        bb = scr[18:21]
+        mv3_into(a, b_n, bb)
+        k = 1.0 if dist else 0.0
+        mx = aux[A_MTQ] + k * m_res[0]
+        my = aux[A_MTQ + 1] + k * m_res[1]
+        mz = aux[A_MTQ + 2] + k * m_res[2]
+        tx += my * bb[2] - mz * bb[1]
+        ty += mz * bb[0] - mx * bb[2]
+        tz += mx * bb[1] - my * bb[0]
+    w0, w1, w2 = x[4], x[5], x[6]
+    hx = hy = hz = 0.0
+    ux = uy = uz = 0.0
     for c in range(4):
+        hx += w_axes[0, c] * x[7 + c]
+        hy += w_axes[1, c] * x[7 + c]
+        hz += w_axes[2, c] * x[7 + c]
+        ux += w_axes[0, c] * aux[A_TAU + c]
+        uy += w_axes[1, c] * aux[A_TAU + c]
+        uz += w_axes[2, c] * aux[A_TAU + c]
         out[O_Q + c] = x[c]
         out[O_QADCS + c] = aux[A_QADCS + c]
         out[O_QDET + c] = aux[A_QDET + c]
         out[O_HW + c] = x[7 + c]
         out[O_TAUW + c] = aux[A_TAU + c]
-        out[O_WSPD + c] = x[7 + c] / pf[F_JW] - (
-            w_axes[0, c] * w[0] + w_axes[1, c] * w[1] + w_axes[2, c] * w[2]
-        )
-    out[O_TORQUE + 0] = tau_ext[0] - wt[0] - (w[1] * hb[2] - w[2] * hb[1])
-    out[O_TORQUE + 1] = tau_ext[1] - wt[1] - (w[2] * hb[0] - w[0] * hb[2])
-    out[O_TORQUE + 2] = tau_ext[2] - wt[2] - (w[0] * hb[1] - w[1] * hb[0])
-    eps = pointing_error(a, lvlh_matrix(r_n, v_n))
+        out[O_WSPD + c] = x[7 + c] / pf[F_JW] - (w_axes[0, c] * w0 + w_axes[1, c] * w1 + w_axes[2, c] * w2)
+    # M = tau_ext - W tau_m - omega x (W h_w)  (Eq. 14 with wheels)
+    out[O_TORQUE + 0] = tx - ux - (w1 * hz - w2 * hy)
+    out[O_TORQUE + 1] = ty - uy - (w2 * hx - w0 * hz)
+    out[O_TORQUE + 2] = tz - uz - (w0 * hy - w1 * hx)
+    out[O_TEXT] = tx
+    out[O_TEXT + 1] = ty
+    out[O_TEXT + 2] = tz
+    # Eq. 16 from A_BN A_d^T, A_d = A_LN (rows x_L, y_L, z_L)
+    rn = math.sqrt(r_n[0] ** 2 + r_n[1] ** 2 + r_n[2] ** 2)
+    zl0, zl1, zl2 = -r_n[0] / rn, -r_n[1] / rn, -r_n[2] / rn
+    h0 = r_n[1] * v_n[2] - r_n[2] * v_n[1]
+    h1 = r_n[2] * v_n[0] - r_n[0] * v_n[2]
+    h2 = r_n[0] * v_n[1] - r_n[1] * v_n[0]
+    hn = math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
+    yl0, yl1, yl2 = -h0 / hn, -h1 / hn, -h2 / hn
+    xl0 = yl1 * zl2 - yl2 * zl1
+    xl1 = yl2 * zl0 - yl0 * zl2
+    xl2 = yl0 * zl1 - yl1 * zl0
+    # at[r, c] = a[r, :] . d[c, :] with d rows x_L, y_L, z_L
+    at12 = a[1, 0] * zl0 + a[1, 1] * zl1 + a[1, 2] * zl2
+    at21 = a[2, 0] * yl0 + a[2, 1] * yl1 + a[2, 2] * yl2
+    at20 = a[2, 0] * xl0 + a[2, 1] * xl1 + a[2, 2] * xl2
+    at02 = a[0, 0] * zl0 + a[0, 1] * zl1 + a[0, 2] * zl2
+    at01 = a[0, 0] * yl0 + a[0, 1] * yl1 + a[0, 2] * yl2
+    at10 = a[1, 0] * xl0 + a[1, 1] * xl1 + a[1, 2] * xl2
+    out[O_EPS] = 0.5 * (at12 - at21)
+    out[O_EPS + 1] = 0.5 * (at20 - at02)
+    out[O_EPS + 2] = 0.5 * (at01 - at10)
     for c in range(3):
         out[O_W + c] = x[4 + c]
         out[O_WADCS + c] = aux[A_WADCS + c]
         out[O_GYRO + c] = aux[A_GYRO + c]
         out[O_MAGN + c] = aux[A_MAGN + c]
         out[O_BREF + c] = b_n[c]
-        out[O_EPS + c] = eps[c]
         out[O_WDET + c] = aux[A_WDET + c]
         out[O_MTQ + c] = aux[A_MTQ + c]
         out[O_RN + c] = r_n[c]
-        out[O_TEXT + c] = tau_ext[c]
     out[O_ECL] = 1.0 if ecl else 0.0
     out[O_NVEC] = aux[A_NVEC]

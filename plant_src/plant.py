@@ -226,6 +226,7 @@ class CubeSatPlant:
             self.aux,
             self.out,
             self.fs[K.FS_ENV : K.FS_ENV + K.N_ENV],
+            self.fs[K.FS_SCR : K.FS_SCR + K.N_SCR],
         )
         self._tick = 0
         self._lim = 0

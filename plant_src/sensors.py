@@ -77,16 +77,21 @@ def gyro_sample(xg, w_prev_l, w_now_l, noise_prev, phi, g0, g1, gn, count_max, c
     ``xg`` (3, 4) filter states; ``w_prev_l``/``w_now_l`` the true LCT-frame rate at the previous
     and the current sample; ``noise_prev`` the noise held since the previous sample.
     """
-    xn = np.empty(4)
     for c in range(3):
         du = w_now_l[c] - w_prev_l[c]
+        u0 = w_prev_l[c]
+        nz = noise_prev[c]
+        x0, x1, x2, x3 = xg[c, 0], xg[c, 1], xg[c, 2], xg[c, 3]
         for i in range(4):
-            acc = g0[i] * w_prev_l[c] + g1[i] * du + gn[i] * noise_prev[c]
-            for j in range(4):
-                acc += phi[i, j] * xg[c, j]
-            xn[i] = acc
-        for i in range(4):
-            xg[c, i] = xn[i]
+            xg[c, i] = (
+                g0[i] * u0
+                + g1[i] * du
+                + gn[i] * nz
+                + phi[i, 0] * x0
+                + phi[i, 1] * x1
+                + phi[i, 2] * x2
+                + phi[i, 3] * x3
+            )
         y = xg[c, 2]
         if y > count_max - 1.0:
             y = count_max - 1.0

@@ -42,8 +42,15 @@ def gravity_gradient(r_b, inertia, mu):
 def srp_torque(sun_b_unit, pressure, surfaces):
     """Solar radiation pressure torque, N.m, B frame (``pressure`` in N/m^2, 0 in eclipse)."""
     tau = np.zeros(3)
+    srp_torque_add(sun_b_unit, pressure, surfaces, tau)
+    return tau
+
+
+@njit
+def srp_torque_add(sun_b_unit, pressure, surfaces, tau):
+    """Add the SRP torque to ``tau`` (no allocation; the kernel's form)."""
     if pressure == 0.0:
-        return tau
+        return
     for i in range(surfaces.shape[0]):
         nx, ny, nz = surfaces[i, 0], surfaces[i, 1], surfaces[i, 2]
         cth = nx * sun_b_unit[0] + ny * sun_b_unit[1] + nz * sun_b_unit[2]
@@ -59,16 +66,22 @@ def srp_torque(sun_b_unit, pressure, surfaces):
         tau[0] += cy * fz - cz * fy
         tau[1] += cz * fx - cx * fz
         tau[2] += cx * fy - cy * fx
-    return tau
 
 
 @njit
 def drag_torque(v_rel_b, rho, cd_drag, surfaces):
     """Aerodynamic drag torque, N.m, B frame, for the air-relative velocity ``v_rel_b`` (m/s)."""
     tau = np.zeros(3)
+    drag_torque_add(v_rel_b, rho, cd_drag, surfaces, tau)
+    return tau
+
+
+@njit
+def drag_torque_add(v_rel_b, rho, cd_drag, surfaces, tau):
+    """Add the drag torque to ``tau`` (no allocation; the kernel's form)."""
     vn = math.sqrt(v_rel_b[0] ** 2 + v_rel_b[1] ** 2 + v_rel_b[2] ** 2)
     if vn == 0.0 or rho == 0.0:
-        return tau
+        return
     ux, uy, uz = v_rel_b[0] / vn, v_rel_b[1] / vn, v_rel_b[2] / vn
     q = 0.5 * rho * cd_drag * vn * vn
     for i in range(surfaces.shape[0]):
@@ -81,7 +94,6 @@ def drag_torque(v_rel_b, rho, cd_drag, surfaces):
         tau[0] += cy * fz - cz * fy
         tau[1] += cz * fx - cx * fz
         tau[2] += cx * fy - cy * fx
-    return tau
 
 
 @njit
