@@ -94,7 +94,12 @@ class PlantParams:
     # -- orbit (paper: circular, 522.17 km; sun-synchronous) --------------------------------------
     altitude: float = _p(522.17e3, "m", "circular orbit altitude above R_E = 6378.137 km")
     inclination: float = _p(math.radians(97.5), "rad", "orbit inclination (sun-synchronous)")
-    raan: float = _p(math.radians(30.0), "rad", "right ascension of the ascending node at epoch")
+    raan: float = _p(
+        math.radians(30.0),
+        "rad",
+        "right ascension of the ascending node at epoch (default: Sun beta angle -65 deg, 25 deg from "
+        "the star tracker boresight in LVLH pointing, so the tracker is blinded in daylight)",
+    )
     arg_lat0: float = _p(0.0, "rad", "argument of latitude at epoch")
     epoch_jd: float = _p(
         2460857.5, "d", "epoch, Julian date UTC (default 2025-06-30 00:00 UTC, inside IGRF-14)"
@@ -131,7 +136,12 @@ class PlantParams:
         "1 = multiplied by the inertia matrix, u = I(-k1 w_e - k2 (Ae^T-Ae)^v) + w x Iw",
         "int",
     )
-    k_rate_damp: float = _p(0.1, "1/s", "wheel rate-damping gain of the detumbling mode, u = -k I w")
+    k_rate_damp: float = _p(
+        0.006,
+        "1/s",
+        "wheel rate-damping gain of the detumbling mode, u = -k I w (0.006: |w| < 0.01 rad/s after "
+        "~560 s, the paper's Fig. 7 time scale; B-dot alone leaves 0.33 rad/s at 800 s)",
+    )
 
     # -- ADCS sensors -------------------------------------------------------------------------------
     sun_sigma: float = _p(
@@ -201,7 +211,7 @@ class PlantParams:
         return math.sqrt(MU_EARTH / self.semi_major_axis**3)
 
     def wheel_axes(self) -> np.ndarray:
-        """Columns are the wheel spin axes, B frame: w_i = [cb cos a_i, cb sin a_i, sb], a_i = 45 + 90 i deg."""
+        """Wheel spin axes as columns, B frame: w_i = [cb cos a_i, cb sin a_i, sb], a_i = 45 + 90 i deg."""
         b = self.rw_beta
         a = np.radians(45.0 + 90.0 * np.arange(4))
         return np.vstack([math.cos(b) * np.cos(a), math.cos(b) * np.sin(a), np.full(4, math.sin(b))])

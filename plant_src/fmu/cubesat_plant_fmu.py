@@ -24,7 +24,8 @@ class CubeSatPlant(VectorSlave):
         super().__init__(**kwargs)
         self.description = (
             "6U CubeSat in a circular LEO: environment torques, wheels and magnetorquers, 1 Hz ADCS "
-            "(Wahba SVD, Eq. 4 pointing / B-dot detumbling), LCT IAM-20380 gyro and RM-3100 magnetometer at 200 Hz"
+            "(Wahba SVD, Eq. 4 pointing / B-dot detumbling), "
+            "LCT IAM-20380 gyro and RM-3100 magnetometer at 200 Hz"
         )
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=800.0, step_size=0.005)
         from plant_src.plant import OUTPUTS  # light: the kernels compile at the first call only
@@ -76,12 +77,11 @@ class CubeSatPlant(VectorSlave):
         from plant_src.plant import CubeSatPlant as Core
 
         self.core = Core(self._plant_params())
-        self._write()
+        # the core writes its outputs straight into the FMU's value array (same layout)
+        self._r[self._out] = self.core.out
+        self.core.out = self._r[self._out]
+        self.adcs_count = self.core.adcs_count
 
     def step(self, t, h):
         self.core.advance(h)
-        self._write()
-
-    def _write(self):
-        self._r[self._out] = self.core.out
         self.adcs_count = self.core.adcs_count

@@ -29,11 +29,14 @@ def test_torque_free_conservation_and_step_halving():
     e0, h0 = _invariants(p1, np.array([0, 0, 0, 1.0]), np.array(DYN_OMEGA0))
     for p in (p1, p2):
         e, h = _invariants(p, p.output("q_true"), p.output("omega_true"))
+        dh = np.linalg.norm(h) / np.linalg.norm(h0) - 1
+        print(f"torque-free 800 s: dE/E = {e / e0 - 1:.2e}, d|H|/|H| = {dh:.2e}")
         assert abs(e / e0 - 1) < 1e-9, e / e0 - 1
         assert abs(np.linalg.norm(h) / np.linalg.norm(h0) - 1) < 1e-9
         # the inertial momentum vector itself stays put (the kinematics are consistent with Euler)
         assert np.linalg.norm(h - h0) / np.linalg.norm(h0) < 1e-8
     d = error_angle(p1.output("q_true"), p2.output("q_true"))
+    print(f"step halving (5 ms -> 2.5 ms) changes the final attitude by {d:.2e} rad")
     assert d < 1e-6, d
     assert p1.adcs_count == 801
 
@@ -81,3 +84,39 @@ def test_initial_outputs_are_the_t0_values():
     assert p.adcs_count == 1
     p.advance(0.5)
     assert p.adcs_count == 2
+
+
+def test_adcs_knowledge_selects_true_or_determined_telemetry():
+    for know in (0, 1):
+        p = CubeSatPlant(adcs_knowledge=know, seed=3)
+        q_at_update = None
+        for _ in range(400):  # 2 s at 5 ms; updates at t = 1 s and 2 s
+            p.advance(0.005)
+            if p.tick % 1_000_000 == 0:
+                q_at_update = p.output("q_true" if know == 0 else "q_det")
+                w_at_update = p.output("omega_true" if know == 0 else "omega_det")
+                np.testing.assert_array_equal(p.output("q_adcs"), q_at_update)
+                np.testing.assert_array_equal(p.output("omega_adcs"), w_at_update)
+        assert p.adcs_count == 3
+        # held between updates, while the truth moves on
+        p.advance(0.5)
+        np.testing.assert_array_equal(p.output("q_adcs"), q_at_update)
+        assert not np.array_equal(p.output("q_true"), q_at_update)
+    # the determined attitude differs from the truth by the knowledge error only (< 1 deg)
+    assert 0 < error_angle(p.output("q_det"), p.output("q_true")) < np.radians(1.0)
+
+
+def test_random_blocks_refill_without_overrun_and_independent_of_the_step(monkeypatch):
+    """Tiny random blocks force many refills: results must equal those of a single big block."""
+    import plant_src.plant as plant_mod
+
+    ref = CubeSatPlant(seed=11, control_mode=1)
+    ref.run(12.0, 0.005, record=())
+    monkeypatch.setattr(plant_mod, "_BLOCK_LCT", 7)
+    monkeypatch.setattr(plant_mod, "_BLOCK_ADCS", 2)
+    for h in (0.005, 0.025, 1.0):
+        p = CubeSatPlant(seed=11, control_mode=1)
+        for _ in range(int(round(12.0 / h))):
+            p.advance(h)
+            assert p.ist[1] >= 0 and p.ist[2] <= len(p.rnd_lct) and p.ist[3] <= len(p.rnd_adcs)
+        np.testing.assert_array_equal(p.out, ref.out)

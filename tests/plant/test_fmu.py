@@ -9,6 +9,10 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
+# imported before the build: orchestrator.build imports the FMU script from a temporary staging
+# folder and leaves that folder's packages in sys.modules, so later first imports would fail
+from plant_src.scenarios import SCENARIOS
+
 pytestmark = pytest.mark.fmu
 
 ICD_OUTPUTS = {
@@ -149,3 +153,31 @@ def test_bad_parameter_is_an_error_not_a_crash(unzipped):
     with pytest.raises(FMICallException):
         f.exitInitializationMode()
     f.freeInstance()
+
+
+def test_scenario_parameters_are_fmu_parameters(fmu_path):
+    md = read_model_description(fmu_path)
+    names = {x.name for x in md.modelVariables if x.causality == "parameter"}
+    for sc in SCENARIOS.values():
+        for k, v in sc.items():
+            assert (
+                (k in names)
+                if not isinstance(v, list)
+                else all(f"{k}[{i + 1}]" in names for i in range(len(v)))
+            )
+
+
+def test_a_1ms_communication_step_keeps_the_sensors_at_200Hz(unzipped):
+    a = _Inst(unzipped, "ms")
+    vr_g = [a.vr[f"omega_gyro[{i}]"] for i in (1, 2, 3)]
+    seen = []
+    for _ in range(2000):  # 2 s
+        a.f.doStep(currentCommunicationPoint=a.t, communicationStepSize=0.001)
+        a.t += 0.001
+        seen.append(a.f.getReal(vr_g))
+    seen = np.array(seen)
+    changes = np.count_nonzero(np.any(np.diff(seen, axis=0) != 0, axis=1))
+    assert 380 <= changes <= 400  # a new sample every 5th step (ties of quantised values aside)
+    assert a.count() == 3
+    a.f.terminate()
+    a.f.freeInstance()
