@@ -1,0 +1,373 @@
+"""Per-step cost of the estimators: cores, numba kernels, FMUs through fmpy, and filterpy's UKF.
+
+Run: ``.venv/bin/python benchmarks/bench_estimators.py [--steps N]``. Prints the figures and
+writes them to ``benchmarks/results/bench_estimators.json``.
+
+What is measured, all in one run on the same inputs (a tumbling synthetic truth with the
+simulated sensors' noise and 1 Hz ADCS updates):
+
+- ``core``: ``EstimatorCore.step`` of each estimator (the Python wrapper plus, for the filters,
+  one numba kernel call);
+- ``kernel``: the filters' numba step kernel called directly;
+- ``fmu``: each FMU through fmpy's ``FMU2Slave``: one ``setReal`` of all Real inputs, one
+  ``setInteger`` (``adcs_count``), ``doStep``, one ``getReal`` of all outputs;
+- ``filterpy``: ``filterpy.kalman.UnscentedKalmanFilter`` (dim_x = 6, dim_z = 3, Julier sigma
+  points with kappa = 1, i.e. the same 13 points and weights as USQUE's lambda = 1) doing USQUE's
+  work: ``fx`` maps a sigma point's ``[dp; beta]`` to its quaternion about the reference,
+  propagates it with its own bias and returns its local error about the propagated reference;
+  ``hx`` is ``A(q) b_ref``; after the update ``dp`` is folded into the reference and reset. Its
+  models are written in plain Python floats;
+- ``numba``: time to import a filter module and make its first step in a fresh process with an
+  empty numba cache (compilation) and again with the cache filled (cache load), and the first
+  ``doStep`` of an FMU loaded in a fresh process (numba cache as earlier runs left it).
+  The two filters share kernels (``unscented.py``, ``lct_common``): the second compiles less.
+
+Targets (issue 4): USQUE core step <= 50 us and <= 1/5 of filterpy's step; USQUESD <= 3 x USQUE.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from estimator_src.discretization import Discretization  # noqa: E402
+from estimator_src.extrapolation import Extrapolation  # noqa: E402
+from estimator_src.propagation import Propagation  # noqa: E402
+from estimator_src.synthetic import rigid_body_truth, sensors  # noqa: E402
+from estimator_src.tuning import CONSISTENT, GYRO_SIGMA_SAMPLE, MAGN_SIGMA, NOMINAL, usque_tuning  # noqa: E402
+from estimator_src.usque import Usque, usque_step  # noqa: E402
+from estimator_src.usquesd import Usquesd, usquesd_step  # noqa: E402
+
+DT = 0.005
+RESULTS = ROOT / "benchmarks" / "results" / "bench_estimators.json"
+
+
+def make_inputs(n):
+    truth = rigid_body_truth(n * DT, DT, [0.22, 0.24, 0.24])
+    return sensors(truth, np.random.default_rng(0), sigma_gyro=GYRO_SIGMA_SAMPLE, sigma_magn=MAGN_SIGMA)
+
+
+def cores():
+    return {
+        "EstimatorDiscretization": lambda: Discretization(),
+        "EstimatorExtrapolation": lambda: Extrapolation(),
+        "EstimatorPropagation": lambda: Propagation(),
+        "EstimatorUsque": lambda: Usque(tuning=CONSISTENT, regime=NOMINAL),
+        "EstimatorUsquesd": lambda: Usquesd(tuning=CONSISTENT, regime=NOMINAL),
+    }
+
+
+def time_core(make, s, n, repeat=3):
+    rows = [(s.omega_gyro_L[k], s.b_magn_L[k], s.b_ref_N[k], s.q_adcs[k], s.omega_adcs[k], int(s.adcs_count[k]),
+             s.torque_B[k]) for k in range(n)]
+    best = math.inf
+    for _ in range(repeat):
+        core = make()
+        step = core.step
+        t0 = time.perf_counter()
+        for r in rows:
+            step(DT, *r)
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
+def time_kernels(s, n, repeat=3):
+    out = {}
+    c = Usque(tuning=CONSISTENT, regime=NOMINAL)
+    c.step(DT, s.omega_gyro_L[0], s.b_magn_L[0], s.b_ref_N[0], s.q_adcs[0], s.omega_adcs[0], 1, s.torque_B[0])
+    t = c.tun
+    y = s.b_magn_L * np.array([-1.0, -1.0, 1.0])
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for k in range(n):
+            usque_step(DT, s.omega_gyro_L[k], y[k], s.b_ref_N[k], t.sigma_v, t.sigma_u, t.sigma_magn, c.q_ref, c.x,
+                       c.P, c.chi, c.qs, c.s, c._l, c._tmp)
+        best = min(best, (time.perf_counter() - t0) / n)
+    out["EstimatorUsque"] = best
+    d = Usquesd(tuning=CONSISTENT, regime=NOMINAL)
+    d.step(DT, s.omega_gyro_L[0], s.b_magn_L[0], s.b_ref_N[0], s.q_adcs[0], s.omega_adcs[0], 1, s.torque_B[0])
+    u = d.tun
+    w = s.omega_gyro_L * np.array([-1.0, -1.0, 1.0])
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for k in range(n):
+            usquesd_step(DT, w[k], y[k], s.b_ref_N[k], s.torque_B[k], d.inertia, u.sigma_Q_dp, u.sigma_Q_omega,
+                         u.sigma_gyro, u.sigma_magn, False, d.q_ref, d.x, d.P, d.chi, d.qs, d.s, d._l, d._tmp)
+        best = min(best, (time.perf_counter() - t0) / n)
+    out["EstimatorUsquesd"] = best
+    return out
+
+
+# -- filterpy reference: the same USQUE work with models in plain floats -----------------------------
+def _qmul(q, p):
+    q1, q2, q3, q4 = q
+    p1, p2, p3, p4 = p
+    return (q4 * p1 + p4 * q1 - (q2 * p3 - q3 * p2), q4 * p2 + p4 * q2 - (q3 * p1 - q1 * p3),
+            q4 * p3 + p4 * q3 - (q1 * p2 - q2 * p1), q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3))
+
+
+def _dq_of_dp(dp):
+    n2 = dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2]
+    dq4 = (16.0 - n2) / (16.0 + n2)  # Eq. 9 with a = 1, f = 4
+    k = (1.0 + dq4) / 4.0
+    return (k * dp[0], k * dp[1], k * dp[2], dq4)
+
+
+def _dp_of_dq(dq):
+    s = 1.0 if dq[3] >= 0.0 else -1.0
+    k = 4.0 / (1.0 + s * dq[3])
+    return (k * s * dq[0], k * s * dq[1], k * s * dq[2])
+
+
+def _prop(q, w, h):
+    wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    half = 0.5 * wn * h
+    sk = math.sin(half) / wn if wn > 1e-12 else 0.5 * h
+    qw = (sk * w[0], sk * w[1], sk * w[2], math.cos(half))
+    r = _qmul(qw, q)
+    n = math.sqrt(sum(c * c for c in r))
+    return tuple(c / n for c in r)
+
+
+def _rot(q, v):
+    q1, q2, q3, q4 = q
+    a00 = q1 * q1 - q2 * q2 - q3 * q3 + q4 * q4
+    a01 = 2 * (q1 * q2 + q3 * q4)
+    a02 = 2 * (q1 * q3 - q2 * q4)
+    a10 = 2 * (q1 * q2 - q3 * q4)
+    a11 = -q1 * q1 + q2 * q2 - q3 * q3 + q4 * q4
+    a12 = 2 * (q2 * q3 + q1 * q4)
+    a20 = 2 * (q1 * q3 + q2 * q4)
+    a21 = 2 * (q2 * q3 - q1 * q4)
+    a22 = -q1 * q1 - q2 * q2 + q3 * q3 + q4 * q4
+    return (a00 * v[0] + a01 * v[1] + a02 * v[2], a10 * v[0] + a11 * v[1] + a12 * v[2],
+            a20 * v[0] + a21 * v[1] + a22 * v[2])
+
+
+class FilterpyUsque:
+    """USQUE's work done by filterpy's generic UKF (see the module docstring)."""
+
+    def __init__(self):
+        from filterpy.kalman import JulierSigmaPoints, UnscentedKalmanFilter
+
+        tn = usque_tuning(CONSISTENT, NOMINAL)
+        self.tn = tn
+        self.q_ref = (0.0, 0.0, 0.0, 1.0)
+        self.q_ref_next = self.q_ref
+        self.omega = (0.0, 0.0, 0.0)
+        self.b_N = (0.0, 0.0, 0.0)
+        pts = JulierSigmaPoints(6, kappa=1.0)
+        self.ukf = UnscentedKalmanFilter(dim_x=6, dim_z=3, dt=DT, hx=self.hx, fx=self.fx, points=pts)
+        self.ukf.x = np.array([0.0, 0.0, 0.0, tn.beta0, tn.beta0, tn.beta0])
+        self.ukf.P = np.diag([tn.sigma_dp0**2] * 3 + [tn.sigma_beta0**2] * 3)
+        qa = DT * (tn.sigma_v**2 - tn.sigma_u**2 * DT**2 / 6.0)
+        self.ukf.Q = np.diag([qa] * 3 + [DT * tn.sigma_u**2] * 3)
+        self.ukf.R = np.eye(3) * tn.sigma_magn**2
+        self.started = False
+
+    def fx(self, x, dt):
+        dp = (float(x[0]), float(x[1]), float(x[2]))
+        beta = (float(x[3]), float(x[4]), float(x[5]))
+        q = _qmul(_dq_of_dp(dp), self.q_ref)
+        w = (-(self.omega[0] - beta[0]), -(self.omega[1] - beta[1]), self.omega[2] - beta[2])
+        q_new = _prop(q, w, dt)
+        rq = self.q_ref_next
+        dq = _qmul(q_new, (-rq[0], -rq[1], -rq[2], rq[3]))
+        d = _dp_of_dq(dq)
+        return np.array([d[0], d[1], d[2], beta[0], beta[1], beta[2]])
+
+    def hx(self, x):
+        q = _qmul(_dq_of_dp((float(x[0]), float(x[1]), float(x[2]))), self.q_ref)
+        return np.array(_rot(q, self.b_N))
+
+    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
+        ukf = self.ukf
+        if not self.started:
+            self.q_ref = tuple(map(float, q_adcs))
+            self.started = True
+            ukf.predict(dt=h)  # filterpy needs its sigma points once before the first update
+        self.b_N = (float(b_ref_N[0]), float(b_ref_N[1]), float(b_ref_N[2]))
+        ukf.update(np.array([-b_magn_L[0], -b_magn_L[1], b_magn_L[2]]))
+        dq = _dq_of_dp((float(ukf.x[0]), float(ukf.x[1]), float(ukf.x[2])))
+        q = _qmul(dq, self.q_ref)
+        n = math.sqrt(sum(c * c for c in q))
+        self.q_ref = tuple(c / n for c in q)
+        ukf.x[:3] = 0.0
+        self.omega = (float(omega_gyro_L[0]), float(omega_gyro_L[1]), float(omega_gyro_L[2]))
+        b = ukf.x[3:]
+        w_c = (-(self.omega[0] - b[0]), -(self.omega[1] - b[1]), self.omega[2] - b[2])
+        self.q_ref_next = _prop(self.q_ref, w_c, h)  # the propagated centre, reference of the errors
+        ukf.predict(dt=h)
+        self.q_ref = self.q_ref_next
+
+
+# -- FMUs -------------------------------------------------------------------------------------------------
+def time_fmu(path, s, n):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzip = extract(str(path))
+    t_load = time.perf_counter()
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="bench")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    names = [f"omega_gyro[{i}]" for i in (1, 2, 3)] + [f"b_magn[{i}]" for i in (1, 2, 3)] + \
+        [f"b_ref[{i}]" for i in (1, 2, 3)] + [f"q_adcs[{i}]" for i in (1, 2, 3, 4)] + \
+        [f"omega_adcs[{i}]" for i in (1, 2, 3)]
+    has_torque = "torque[1]" in vr
+    if has_torque:
+        names += [f"torque[{i}]" for i in (1, 2, 3)]
+    vin = [vr[x] for x in names]
+    vout = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    vcount = [vr["adcs_count"]]
+    cols = [s.omega_gyro_L, s.b_magn_L, s.b_ref_N, s.q_adcs, s.omega_adcs] + ([s.torque_B] if has_torque else [])
+    vals = np.concatenate(cols, axis=1).tolist()
+    counts = [int(c) for c in s.adcs_count]
+    fmu.setReal(vin, vals[0])
+    fmu.setInteger(vcount, [counts[0]])
+    fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
+    first = time.perf_counter() - t_load
+    t0 = time.perf_counter()
+    for k in range(1, n):
+        fmu.setReal(vin, vals[k])
+        fmu.setInteger(vcount, [counts[k]])
+        fmu.doStep(currentCommunicationPoint=k * DT, communicationStepSize=DT)
+        fmu.getReal(vout)
+    per = (time.perf_counter() - t0) / (n - 1)
+    fmu.terminate()
+    fmu.freeInstance()
+    return per, first
+
+
+# -- numba compile and cache load --------------------------------------------------------------------------
+_SNIPPET = """
+import time, numpy as np
+t0 = time.perf_counter()
+from estimator_src.{mod} import {cls}
+c = {cls}()
+w = np.array([0.1, 0.2, -0.1]); b = np.array([1e-5, 2e-5, -1e-5])
+c.step(0.005, w, b, b, np.array([0.0, 0.0, 0.0, 1.0]), w, 1, np.zeros(3))
+print(time.perf_counter() - t0)
+"""
+
+
+def time_numba_first_call():
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="lct_numba_bench_") as cache:
+        env = dict(os.environ, LCT_NUMBA_CACHE_DIR=cache, PYTHONPATH=str(ROOT))
+        for mod, cls in (("usque", "Usque"), ("usquesd", "Usquesd")):
+            res = {}
+            for label in ("compile (empty cache)", "cache load"):
+                r = subprocess.run([sys.executable, "-c", _SNIPPET.format(mod=mod, cls=cls)], env=env,
+                                   capture_output=True, text=True, check=True)
+                res[label] = float(r.stdout.strip().splitlines()[-1])
+            out[cls] = res
+    return out
+
+
+_FMU_SNIPPET = """
+import time
+t0 = time.perf_counter()
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+md = read_model_description({path!r})
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract({path!r}), modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName="first")
+fmu.instantiate()
+fmu.setupExperiment(startTime=0.0)
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.005)
+print(time.perf_counter() - t0)
+"""
+
+
+def time_fmu_first_step_fresh_process(path):
+    """Load, extract, instantiate, initialise and make the first doStep in a fresh process (the numba
+    cache as the FMU finds it: filled by earlier runs of the same code)."""
+    r = subprocess.run([sys.executable, "-c", _FMU_SNIPPET.format(path=str(path))], capture_output=True, text=True,
+                       check=True, cwd=tempfile.gettempdir())
+    return float(r.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--no-fmu", action="store_true", help="skip the FMU measurements")
+    args = ap.parse_args(argv)
+    n = args.steps
+    s = make_inputs(n)
+    # warm the kernels (compile or load the cache) before timing
+    for make in cores().values():
+        time_core(make, s, 10, repeat=1)
+    res = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
+                       "cpus": os.cpu_count(), "numba": __import__("numba").__version__,
+                       "filterpy": __import__("filterpy").__version__},
+           "steps": n, "unit": "s per step"}
+    res["core"] = {name: time_core(make, s, n) for name, make in cores().items()}
+    res["kernel"] = time_kernels(s, n)
+    res["filterpy_ukf"] = time_core(FilterpyUsque, s, min(n, 2000), repeat=2)
+    if not args.no_fmu:
+        from orchestrator.build import build_all
+
+        paths = {p.stem: p for p in build_all(echo=lambda *_: None)}
+        res["fmu"], res["fmu_first_step_fresh_process"] = {}, {}
+        for name in cores():
+            if name in paths:
+                res["fmu"][name], _ = time_fmu(paths[name], s, n)
+                res["fmu_first_step_fresh_process"][name] = time_fmu_first_step_fresh_process(paths[name])
+    res["numba_first_call"] = time_numba_first_call()
+    us, sd, fp = res["core"]["EstimatorUsque"], res["core"]["EstimatorUsquesd"], res["filterpy_ukf"]
+    res["targets"] = {
+        "usque_core_le_50us": us <= 50e-6,
+        "usque_core_le_filterpy_over_5": us <= fp / 5.0,
+        "usquesd_le_3x_usque": sd <= 3.0 * us,
+        "usque_over_filterpy": us / fp,
+        "usquesd_over_usque": sd / us,
+        "paper_matlab_usque_s_per_step": 20.0 / 160000,
+    }
+    print(f"per-step wall time on {res['machine']['platform']} ({res['machine']['cpus']} CPUs), {n} steps:")
+    for name, v in res["core"].items():
+        line = f"  {name:26s} core {v * 1e6:8.2f} us"
+        if name in res["kernel"]:
+            line += f"   kernel {res['kernel'][name] * 1e6:7.2f} us"
+        if "fmu" in res and name in res["fmu"]:
+            line += f"   FMU via fmpy {res['fmu'][name] * 1e6:8.2f} us"
+        print(line)
+    print(f"  {'filterpy UKF (USQUE work)':26s} core {fp * 1e6:8.2f} us")
+    print(f"  USQUE / filterpy = {us / fp:.3f} (target <= 0.2); USQUESD / USQUE = {sd / us:.2f} (target <= 3); "
+          f"USQUE <= 50 us: {us <= 50e-6}; paper's MATLAB USQUE: 125 us")
+    for cls, r in res["numba_first_call"].items():
+        print(f"  numba {cls}: import + first step {r['compile (empty cache)']:.2f} s with an empty cache, "
+              f"{r['cache load']:.2f} s from the cache")
+    if "fmu_first_step_fresh_process" in res:
+        for name, v in res["fmu_first_step_fresh_process"].items():
+            print(f"  FMU {name}: fresh process, load + instantiate + initialise + first doStep {v:.2f} s")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(res, indent=1))
+    print(f"written {RESULTS.relative_to(ROOT)}")
+    return res
+
+
+if __name__ == "__main__":
+    main()
