@@ -58,6 +58,8 @@ def run_fmu(path, truth, s, start=None, n=N_STEPS):
             fmu.setBoolean([vr[name]], [value])
         elif isinstance(value, int):
             fmu.setInteger([vr[name]], [value])
+        elif isinstance(value, float):
+            fmu.setReal([vr[name]], [value])
         else:
             fmu.setReal([vr[f"{name}[{i + 1}]"] for i in range(len(value))], list(map(float, value)))
     fmu.exitInitializationMode()
@@ -120,3 +122,42 @@ def test_fmu_equals_core_and_reset_false_never_resets(built_fmus, model_id, inpu
         # a resetting core jumps to q_adcs at the updates (t = 1, 2, 3, 4 s); this run must not
         q_reset = run_core_q(OURS[model_id](True, q0), s)
         assert np.abs(q_fmu - q_reset).max() > 1e-6
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("model_id, params", [
+    ("EstimatorUsque", {"tuning": 0, "regime": 1, "sigma_magn": 5e-8, "sigma_v": 1e-4, "sigma_reset_att": 1e-4}),
+    ("EstimatorUsquesd", {"tuning": 0, "regime": 1, "sigma_gyro": 1e-3, "sigma_Q_omega": 1e-5,
+                          "reset_rate": True, "hold_rate": True}),
+])
+def test_fmu_parameters_reach_the_core(built_fmus, inputs, model_id, params):
+    """Presets and overrides set on the FMU give the same trajectory as the core built with them
+    (and a different one from the defaults)."""
+    if model_id not in OURS:
+        pytest.skip("filter not built")
+    truth, s = inputs
+    _, q_fmu, _ = run_fmu(built_fmus[model_id], truth, s, start=params)
+    core = (Usque if model_id == "EstimatorUsque" else Usquesd)(**params)
+    q_core = run_core_q(core, s)
+    np.testing.assert_allclose(q_fmu, q_core, atol=1e-12)
+    q_default = run_core_q(OURS[model_id](True, np.array([0.0, 0.0, 0.0, 1.0])), s)
+    assert np.abs(q_fmu - q_default).max() > 1e-9
+
+
+@pytest.mark.fmu
+def test_fmu_diagnostics_match_the_core(built_fmus, inputs):
+    truth, s = inputs
+    rows, _, outs = run_fmu(built_fmus["EstimatorUsque"], truth, s)
+    core = Usque()
+    run_core_q(core, s)
+    last = dict(zip(outs, rows[-1]))
+    np.testing.assert_allclose([last[f"bias_hat[{i}]"] for i in (1, 2, 3)], core.bias_hat, atol=1e-15)
+    assert last["sigma_att"] == pytest.approx(core.sigma_att, rel=1e-12)
+    assert last["sigma_bias"] == pytest.approx(core.sigma_bias, rel=1e-12)
+    assert last["dp_norm"] == pytest.approx(core.dp_norm, rel=1e-9, abs=1e-18)
+    rows, _, outs = run_fmu(built_fmus["EstimatorUsquesd"], truth, s)
+    core = Usquesd()
+    run_core_q(core, s)
+    last = dict(zip(outs, rows[-1]))
+    assert last["sigma_omega"] == pytest.approx(core.sigma_omega, rel=1e-12)
+    np.testing.assert_allclose([last[f"omega_hat[{i}]"] for i in (1, 2, 3)], core.omega_hat, atol=1e-15)
