@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from lct_common.attitude import dp_to_dq, dq_to_dp, quat_from_rotvec, quat_inv, quat_mult
+from lct_common.attitude import attitude_matrix, dp_to_dq, dq_to_dp, quat_from_rotvec, quat_inv, quat_mult
 from lct_common.jit import njit
 
 N = 6
@@ -225,3 +225,12 @@ def predicted_moments(chi, x, p, w):
                 acc += w[k] * (chi[k, i] - x[i]) * (chi[k, j] - x[j])
             p[i, j] = acc
             p[j, i] = acc
+
+
+@njit
+def rotate_into(q, v_n, out):
+    """``out = A(q) v_n`` through ``lct_common.attitude.attitude_matrix`` (one small allocation,
+    against five in ``rotate``: this runs 13 times per filter step)."""
+    a = attitude_matrix(q)
+    for i in range(3):
+        out[i] = a[i, 0] * v_n[0] + a[i, 1] * v_n[1] + a[i, 2] * v_n[2]

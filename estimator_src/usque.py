@@ -64,11 +64,12 @@ from estimator_src.unscented import (
     measurement_update,
     predicted_moments,
     propagate_quat,
+    rotate_into,
     to_local_errors,
     unit,
     weights,
 )
-from lct_common.attitude import dp_to_dq, quat_mult, rotate
+from lct_common.attitude import dp_to_dq, quat_mult
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
@@ -91,7 +92,7 @@ def usque_step(h, omega_L, y_B, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, 
         s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
     ys = np.empty((N_SIGMA, 3))
     for k in range(N_SIGMA):
-        ys[k] = rotate(qs[k], b_N)
+        rotate_into(qs[k], b_N, ys[k])
     r2 = sigma_magn * sigma_magn
     if not measurement_update(chi, x, p, ys, y_B, np.array([r2, r2, r2]), w):
         s[S_SKIPPED] += 1.0  # only for a degenerate measurement: keep the prediction

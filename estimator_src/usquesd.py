@@ -76,11 +76,12 @@ from estimator_src.unscented import (
     measurement_update,
     predicted_moments,
     propagate_quat,
+    rotate_into,
     to_local_errors,
     unit,
     weights,
 )
-from lct_common.attitude import dp_to_dq, quat_mult, rotate
+from lct_common.attitude import dp_to_dq, quat_mult
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
@@ -137,8 +138,9 @@ def usquesd_step(h, omega_B_meas, y_B, b_N, torque_B, inertia, sigma_q_dp, sigma
     zs = np.empty((N_SIGMA, 6))
     ig = 1.0 / sigma_gyro
     im = 1.0 / sigma_magn
+    yk = np.empty(3)
     for k in range(N_SIGMA):
-        yk = rotate(qs[k], b_N)
+        rotate_into(qs[k], b_N, yk)
         for j in range(3):
             zs[k, j] = chi[k, 3 + j] * ig
             zs[k, 3 + j] = yk[j] * im
