@@ -33,8 +33,10 @@ The ``consistent`` tuning (the sensors the plant simulates, ``shared/NOTES.md``)
   ``B dt = 1``, so ``sigma_v = N_g = 1.7453e-4 rad/s^(1/2)``. USQUESD's gyro measurement noise is
   the per-sample value, ``sigma_gyro = sigma_g = 2.4682e-3 rad/s``.
 - Gyro bias random walk: the data sheet gives no figure; the paper's ``sigma_u`` (above) is kept.
-- Magnetometer RM-3100: 20 nT noise (paper Table 1; 15 nT RMS at cycle count 200 in the data
-  sheet, plus 13 nT resolution whose quantisation adds 13/sqrt(12) = 3.8 nT): ``sigma_magn = 20 nT``.
+- Magnetometer RM-3100 as the plant simulates it: 20 nT white noise (paper Table 1) and
+  quantisation to the 26 nT sensitivity step of Table 1, whose uniform error adds
+  26/sqrt(12) = 7.5 nT: ``sigma_magn = sqrt(20^2 + 26^2/12) nT = 21.4 nT``. (The data sheet's
+  15 nT RMS at cycle count 200 and 13 nT resolution would give 15.5 nT.)
 - USQUESD rate process noise: the plant hands the filter the total torque (ICD), so the model
   error of Eq. 14 is what the torque held over one 5 ms step and the unmodelled remainder leave.
   Taking an unmodelled torque of ``sigma_M = 1e-6 N m`` (ten times the largest environmental
@@ -71,8 +73,8 @@ GYRO_BAND = 200.0
 """Band of the simulated white gyro noise, Hz (one draw per 200 Hz sample)."""
 GYRO_SIGMA_SAMPLE = GYRO_DENSITY * math.sqrt(GYRO_BAND)
 """Per-sample gyro noise standard deviation, rad/s (2.4682e-3 = 0.1414 deg/s)."""
-MAGN_SIGMA = 20e-9
-"""RM-3100 noise standard deviation, T (Table 1)."""
+MAGN_SIGMA = math.sqrt(20e-9**2 + 26e-9**2 / 12.0)
+"""RM-3100 noise standard deviation as simulated (20 nT noise and 26 nT quantisation, Table 1), T."""
 INERTIA_DEFAULT = (8.0 / 12.0 * (0.2**2 + 0.3**2), 8.0 / 12.0 * (0.1**2 + 0.3**2), 8.0 / 12.0 * (0.1**2 + 0.2**2))
 """Principal inertia of the 8 kg, 0.1 x 0.2 x 0.3 m uniform box, kg m^2: (0.0867, 0.0667, 0.0333)."""
 SIGMA_RESET_ATT = 1e-6

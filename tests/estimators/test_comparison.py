@@ -53,7 +53,8 @@ from Table 2's nominal 1 deg is printed by the slow test."""
 def _usque_run(run, tuning, t_end, sigma_dp0=SIGMA_DP0_NEES):
     """No reset; truth drawn from the filter's own prior and model: initial attitude error
     ~ N(0, sigma_dp0^2 I), bias ~ N(beta0, sigma_beta0^2 I) (nominal regime of Table 2), gyro white
-    noise of the IAM-20380 per sample, magnetometer 20 nT, a rate held over each sample."""
+    noise of the IAM-20380 per sample, magnetometer noise of the consistent tuning (21.4 nT), a rate
+    held over each sample."""
     rng = np.random.default_rng(1000 + run)
     tn = usque_tuning(CONSISTENT, NOMINAL).with_overrides(sigma_dp0=sigma_dp0)
     amp, freq, phase = rng.uniform(0.05, 0.2, 3), rng.uniform(0.02, 0.1, 3), rng.uniform(0, 2 * np.pi, 3)
