@@ -130,8 +130,9 @@ class _Harness:
         self._count += 1
         return _Instance(self.path, self.md, self.unzipdir, f"check{self._count}")
 
-    def has_quat(self, name):
-        return all(f"{name}[{i}]" in self.vars for i in range(1, 5))
+    def has_quat_input(self, name):
+        return all(f"{name}[{i}]" in self.vars and self.vars[f"{name}[{i}]"].causality == "input"
+                   for i in range(1, 5))
 
     def steps(self, inst, seed=0):
         """Step ``inst`` forever with plausible, seed-dependent inputs, yielding the Real outputs.
@@ -221,7 +222,9 @@ def check_independence(hx: _Harness) -> CheckResult:
         ref = hx.drive(alone, n, seed=1)
         alone.free()
         a.init()
-        b.init()
+        # Without inputs, the second instance differs by its seed parameter, if it has one.
+        vary_seed = not hx.real_in and "seed" in hx.vars
+        b.init({"seed": 12345} if vary_seed else None, hx.vars)
         gen_a, gen_b = hx.steps(a, seed=1), hx.steps(b, seed=2)
         rows_a, rows_b = [], []
         for _ in range(n):  # interleaved, step by step, different inputs
@@ -234,10 +237,12 @@ def check_independence(hx: _Harness) -> CheckResult:
             i.free()
     if rows_a != ref:
         return CheckResult("independence", False, "instances share state: an interleaved run differs from a lone one")
-    if hx.real_in and rows_a == rows_b:
-        return CheckResult("independence", False, "different inputs gave identical outputs")
+    how = "other inputs" if hx.real_in else "another seed" if vary_seed else None
+    if how and rows_a == rows_b:
+        return CheckResult("independence", False, f"two instances with {how} gave identical outputs")
+    second = f"the second ({how}) differs" if how else "the second (no inputs, no seed) equals it"
     return CheckResult("independence", True, f"two interleaved instances, {n} steps: the first equals a lone "
-                       "run exactly, the second (other inputs) differs")
+                       f"run exactly, {second}")
 
 
 def check_reset(hx: _Harness) -> CheckResult:
@@ -269,7 +274,7 @@ def _bad_cases(hx: _Harness):
         cases.append((f"{v.name} = NaN", {v.name: float("nan")}, hx.h, v.name))
         v = hx.real_in[-1]
         cases.append((f"{v.name} = +inf", {v.name: float("inf")}, hx.h, v.name))
-    if hx.has_quat("q_adcs"):
+    if hx.has_quat_input("q_adcs"):
         cases.append(("q_adcs non-unit", {"q_adcs[1]": 0.5, "q_adcs[2]": 0.5, "q_adcs[3]": 0.5,
                                           "q_adcs[4]": 1.0}, hx.h, "q_adcs"))
         cases.append(("q_adcs zero", {f"q_adcs[{i}]": 0.0 for i in range(1, 5)}, hx.h, "q_adcs"))
