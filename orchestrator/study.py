@@ -161,9 +161,9 @@ def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: i
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     jobs = jobs or min(len(tasks), os.cpu_count() or 1, 2)
-    # One fresh process per run: FMUs loaded into one interpreter share their modules' state,
-    # and a second CubeSatPlant instance in a process was seen to corrupt its gyro samples
-    # after its first noise-block refill (t = 200 s). forkserver children start from a clean
+    # One fresh process per run: pythonfmu FMUs loaded into one interpreter share their modules'
+    # state, so runs are isolated from each other (an early CubeSatPlant build corrupted a second
+    # instance's gyro samples after t = 200 s this way). forkserver children start from a clean
     # interpreter, quicker than spawn.
     method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
     ctx = mp.get_context(method)
