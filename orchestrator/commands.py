@@ -96,8 +96,9 @@ def run_study(args) -> int:
         "seed": f"plant `seed` = {args.seed} in every run (all random numbers of the plant)",
         "evaluation window": f"{args.window:g} s (RMSEs over t ≥ {args.window:g} s for every algorithm)",
         "truth for the errors": "the plant's `q_true`",
-        "scenarios": "`ssp/dynamic.ssv` (ω0 = [0.22, 0.24, 0.24] rad/s, B-dot detumbling without the plant's "
-                     "wheel rate damping, as in the paper), `ssp/nominal.ssv` "
+        "scenarios": "`ssp/dynamic.ssv` (ω0 = [0.22, 0.24, 0.24] rad/s, detumbling by B-dot plus the plant's "
+                     "wheel rate damping, |ω| < 0.01 rad/s after ~560 s as in the paper's Figure 7), "
+                     "`ssp/nominal.ssv` "
                      "(ω0 = [0.01, 0.01, 0.01] rad/s, Eq. 4 pointing), q0 = [0, 0, 0, 1]; convergence runs with "
                      "`reset = false`",
         "wall time of the study": f"{time.perf_counter() - t0:.1f} s",

@@ -167,14 +167,14 @@ KNOWLEDGE_CODE = {"truth": 0, "determined": 1}
 DEFAULT_SEED = 1
 
 
-SCENARIO_PLANT_EXTRA = {
-    # The paper's detumbling is the B-dot law on the magnetorquers ("employed to reduce the
-    # satellite angular velocity in presence of highly dynamic scenarios as the detumbling
-    # manoeuvre"; the wheels serve the stable regime), and its rates fall below 1e-2 rad/s only
-    # after about 800 s (Figure 7). The plant's detumbling mode adds wheel rate damping
-    # (k_rate_damp = 0.1 1/s by default), which stops the tumbling within ~40 s and leaves the
-    # 200-800 s evaluation window with a satellite at rest; the dynamic scenario turns it off.
-    "dynamic": {"k_rate_damp": 0.0},
+SCENARIO_PLANT_EXTRA: dict[str, dict] = {
+    # Plant values the study adds to ``plant_src.scenarios`` (none today). The dynamic regime is
+    # the plant's own detumbling mode: B-dot on the magnetorquers plus wheel rate damping at the
+    # plant's default gain (0.006 1/s), which brings |omega| below 0.01 rad/s after ~560 s — the
+    # time scale of the paper's Figure 7 ("lower than 1e-2 rad/s after about 800 s"). B-dot alone
+    # with 0.2 A.m2 torquers would still leave ~0.33 rad/s at 800 s; set the plant parameter
+    # ``k_rate_damp = 0`` for that variant.
+    "dynamic": {},
     "nominal": {},
 }
 

@@ -103,7 +103,18 @@ def test_fmu_default_experiments_carry_the_same_step_sizes_as_the_hints(full_sys
         assert float(md.defaultExperiment.stepSize) == c.period_s, c.name
 
 
-def test_dynamic_scenario_detumbles_with_bdot_only():
-    root = etree.parse(str(ssp_gen.SSP_DIR / "dynamic.ssv")).getroot()
-    values = {p.get("name"): p[0].get("value") for p in root.iterfind(".//ssv:Parameter", ssp_gen.NS)}
-    assert float(values["k_rate_damp"]) == 0.0
+def test_regime_parameter_sets_carry_the_plant_scenarios():
+    # Scenarios are data: each regime's .ssv holds exactly the plant's scenario values
+    # (plant_src.scenarios), so the study and the plant's own acceptance tests run the same regime.
+    from plant_src.scenarios import scenario
+
+    for regime in ("dynamic", "nominal"):
+        root = etree.parse(str(ssp_gen.SSP_DIR / f"{regime}.ssv")).getroot()
+        values = {p.get("name"): p[0].get("value") for p in root.iterfind(".//ssv:Parameter", ssp_gen.NS)}
+        for name, value in scenario(regime).items():
+            if isinstance(value, list):
+                for i, v in enumerate(value, 1):
+                    assert float(values[f"{name}[{i}]"]) == v, (regime, name, i)
+            else:
+                assert float(values[name]) == value, (regime, name)
+        assert "k_rate_damp" not in values  # the plant's default detumbling gain
