@@ -67,5 +67,5 @@ def system(fmus, tmp_path_factory) -> System:
 def full_system(system) -> System:
     missing = {c.name for c in ssp_gen.components()} - set(system.components)
     if missing or system.stub_plant:
-        pytest.skip(f"needs every real FMU (missing: {sorted(missing) or 'the real plant'})")
+        pytest.fail(f"needs every real FMU (missing: {sorted(missing) or 'the real plant'}): the build is broken")
     return system

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import zipfile
 
+import libcosimpy  # noqa: E402,F401  (a declared dev dependency: missing means a broken set-up, not a skip)
 import numpy as np
 import pytest
 
 from orchestrator.master import RunConfig, run
 
-libcosimpy = pytest.importorskip("libcosimpy")
 pytestmark = pytest.mark.fmu
 
 DURATION_S = 20.0

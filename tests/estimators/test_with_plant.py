@@ -7,6 +7,8 @@ the plant package is not present.
 import numpy as np
 import pytest
 
+import plant_src.plant as plant  # noqa: E402
+import plant_src.scenarios as scenarios  # noqa: E402
 from estimator_src.discretization import Discretization
 from estimator_src.extrapolation import Extrapolation
 from estimator_src.propagation import Propagation
@@ -14,9 +16,6 @@ from estimator_src.tuning import CONSISTENT, DYNAMIC, NOMINAL
 from estimator_src.usque import Usque
 from estimator_src.usquesd import Usquesd
 from lct_common.attitude import error_angles
-
-plant = pytest.importorskip("plant_src.plant")
-scenarios = pytest.importorskip("plant_src.scenarios")
 
 H = 0.005
 INPUTS = ("omega_gyro", "b_magn", "b_ref", "q_adcs", "omega_adcs", "torque")

@@ -25,11 +25,14 @@ def test_project_fmu_passes_every_check(built_fmus, model_id):
 
 
 def _build_broken(script, tmp_path):
-    from pythonfmu.builder import FmuBuilder
-
+    # In a child process: FMUs loaded in this process by earlier tests put their bundled copy of
+    # pythonfmu (which has no binaries) on sys.path, and an in-process build would pick it up.
     src = tmp_path / script
     shutil.copy(BROKEN / script, src)
-    return FmuBuilder.build_FMU(src, dest=tmp_path)
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(src), "-d", str(tmp_path)],
+                   check=True, capture_output=True, cwd=tmp_path)
+    (fmu,) = tmp_path.glob("*.fmu")
+    return fmu
 
 
 def _result(report, name):
