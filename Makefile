@@ -35,7 +35,9 @@ check: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/lctsim build
-	$(BIN)/python benchmarks/run_all.py
+	$(BIN)/python benchmarks/bench_plant.py
+	$(BIN)/python benchmarks/bench_estimators.py
+	$(BIN)/python benchmarks/bench_cosim.py
 
 clean:
 	rm -rf fmus/*.fmu fmus/*.ssp fmus/.build-state.json results

@@ -17,9 +17,12 @@ def _configure_build(p):
 
 
 def _run_build(args) -> int:
-    from orchestrator.build import build_all
+    from orchestrator import ssp_pack
+    from orchestrator.build import FMU_DIR, build_all
 
     build_all(force=args.force, only=args.only)
+    if not args.only:  # the .ssp archives carry every FMU
+        ssp_pack.pack_all(FMU_DIR)
     return 0
 
 
@@ -51,7 +54,7 @@ def _run_check(args) -> int:
 
 
 COMMANDS = {
-    "build": ("build every FMU of the project into fmus/", _configure_build, _run_build),
+    "build": ("build every FMU of the project and pack the .ssp archives into fmus/", _configure_build, _run_build),
     "check": ("check FMUs in isolation (validation, lifecycle, independence, reset, bad input)",
               _configure_check, _run_check),
 }
