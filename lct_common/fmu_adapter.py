@@ -34,9 +34,28 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variabili
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real
 
+from lct_common.jit import njit
+
 _CAPACITY = 512
 QUAT_NORM_TOL = 1e-6
 """Largest accepted | |q_adcs| - 1 |: the plant sends normalised quaternions in float64."""
+
+
+@njit
+def inputs_ok(r, runs, quat_starts, tol):
+    """The per-step input check in one pass: every value in the ``runs`` (rows ``[start, stop)``)
+    finite, and every quaternion starting at an index of ``quat_starts`` of unit norm within
+    ``tol``. Only says yes or no; on no, :meth:`VectorSlave._validate_inputs` names the variable."""
+    for k in range(runs.shape[0]):
+        for i in range(runs[k, 0], runs[k, 1]):
+            if not math.isfinite(r[i]):
+                return False
+    for k in range(quat_starts.shape[0]):
+        j = quat_starts[k]
+        nq = math.sqrt(r[j] * r[j] + r[j + 1] * r[j + 1] + r[j + 2] * r[j + 2] + r[j + 3] * r[j + 3])
+        if not abs(nq - 1.0) <= tol:
+            return False
+    return True
 
 
 class VectorSlave(Fmi2Slave):
@@ -175,37 +194,50 @@ class VectorSlave(Fmi2Slave):
         return True
 
     def _validate_inputs(self):
+        # The fast check (one compiled pass over all inputs); the search that names the
+        # variable runs only when it fails.
+        plan = self._check_plan
+        if plan is not None and not inputs_ok(self._r, *plan):
+            msg = self._describe_bad_input()
+            if msg is not None:
+                return msg
+        return self.check_inputs()
+
+    def _describe_bad_input(self):
         r = self._r
-        # One reduction over each contiguous run of inputs; the per-variable search runs only
-        # when it fails (a sum is non-finite if any term is; a false alarm from overflow of
-        # huge finite values just falls through the search).
-        for run in self._input_runs:
-            if not math.isfinite(r[run].sum()):
-                for name, view in self._inputs:
-                    vals = r[view]
-                    if not np.isfinite(vals).all():
-                        bad = int(np.flatnonzero(~np.isfinite(vals))[0])
-                        label = name if view.stop - view.start == 1 else f"{name}[{bad + 1}]"
-                        return f"input {label} is not finite ({float(vals[bad])!r})"
+        for name, view in self._inputs:
+            vals = r[view]
+            if not np.isfinite(vals).all():
+                bad = int(np.flatnonzero(~np.isfinite(vals))[0])
+                label = name if view.stop - view.start == 1 else f"{name}[{bad + 1}]"
+                return f"input {label} is not finite ({float(vals[bad])!r})"
         for name, view in self._quat_inputs:
             q = r[view]
             nq = math.sqrt(float(q @ q))
-            if abs(nq - 1.0) > QUAT_NORM_TOL:
+            if not abs(nq - 1.0) <= QUAT_NORM_TOL:
                 return f"input {name} is not a unit quaternion (norm {nq:.9g})"
-        return self.check_inputs()
+        return None
 
     @property
-    def _input_runs(self):
-        runs = self.__dict__.get("_runs")
-        if runs is None:
-            runs = []
-            for _, view in sorted(self._inputs, key=lambda nv: nv[1].start):
-                if runs and runs[-1].stop == view.start:
-                    runs[-1] = slice(runs[-1].start, view.stop)
-                else:
-                    runs.append(view)
-            self.__dict__["_runs"] = runs
-        return runs
+    def _check_plan(self):
+        """Arguments of :func:`inputs_ok` after the value array (None: nothing to check), built
+        once after the declarations: the contiguous runs of inputs and the quaternion starts."""
+        try:
+            return self.__dict__["_plan"]
+        except KeyError:
+            pass
+        runs = []
+        for _, view in sorted(self._inputs, key=lambda nv: nv[1].start):
+            if runs and runs[-1][1] == view.start:
+                runs[-1][1] = view.stop
+            else:
+                runs.append([view.start, view.stop])
+        quats = [view.start for _, view in self._quat_inputs]
+        plan = None
+        if runs or quats:
+            plan = (np.array(runs, dtype=np.int64).reshape(-1, 2), np.array(quats, dtype=np.int64), QUAT_NORM_TOL)
+        self.__dict__["_plan"] = plan
+        return plan
 
     def _error(self, msg, t=None):
         where = f" at t = {t:.6f} s" if t is not None else ""
@@ -273,19 +305,25 @@ class EstimatorSlave(VectorSlave):
 
     def start(self):
         self.core = self.make_core()
+        # views into the value array, made once (it is never reallocated)
+        r = self._r
+        torque = r[self.v_torque] if self.v_torque is not None else _ZERO3
+        self._step_inputs = (r[self.v_omega_gyro], r[self.v_b_magn], r[self.v_b_ref], r[self.v_q_adcs],
+                             r[self.v_omega_adcs])
+        self._torque_in = torque
+        self._q_hat_out = r[self.v_q_hat]
+        self._omega_hat_out = r[self.v_omega_hat]
         self._write_outputs()
 
     def step(self, t, h):
-        r = self._r
-        torque = r[self.v_torque] if self.v_torque is not None else _ZERO3
-        self.core.step(h, r[self.v_omega_gyro], r[self.v_b_magn], r[self.v_b_ref], r[self.v_q_adcs],
-                       r[self.v_omega_adcs], self.adcs_count, torque)
+        g, m, b, qa, wa = self._step_inputs
+        self.core.step(h, g, m, b, qa, wa, self.adcs_count, self._torque_in)
         self._write_outputs()
 
     def _write_outputs(self):
-        r = self._r
-        r[self.v_q_hat] = self.core.q_hat
-        r[self.v_omega_hat] = self.core.omega_hat
+        core = self.core
+        self._q_hat_out[:] = core.q_hat
+        self._omega_hat_out[:] = core.omega_hat
         self.write_diagnostics()
 
     def write_diagnostics(self):
