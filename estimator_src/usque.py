@@ -128,6 +128,36 @@ def usque_step(h, omega_L, y_B, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, 
     return unit(quat_mult(dp_to_dq(x[:3], A_GRP, F_GRP), q_ref))
 
 
+@njit
+def usque_diagnostics(x, p, s, diag):
+    """``diag = [bias_hat (3, LCT), sigma_att, sigma_bias, dp_norm]`` from the filter state (the
+    ICD's diagnostic outputs, in the order the FMU declares them)."""
+    for i in range(3):
+        diag[i] = x[3 + i]
+    diag[3] = math.sqrt(max(p[0, 0] + p[1, 1] + p[2, 2], 0.0))
+    diag[4] = math.sqrt(max(p[3, 3] + p[4, 4] + p[5, 5], 0.0))
+    diag[5] = s[S_DP_NORM]
+
+
+@njit
+def usque_advance(h, omega_L, b_magn_L, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, chi, qs, s, l_buf, tmp,
+                  omega_hat, diag):
+    """:func:`usque_step` from the samples as the LCT delivers them, with the outputs written in
+    place: ``omega_hat`` (body) and ``diag`` (:func:`usque_diagnostics`). Returns ``q_hat``.
+    One compiled call per step: the rotations to body axes (R_LCT<-B = diag(-1, -1, 1), Eq. 1)
+    and the outputs cost no Python-level array operations."""
+    y_B = np.empty(3)
+    y_B[0] = -b_magn_L[0]
+    y_B[1] = -b_magn_L[1]
+    y_B[2] = b_magn_L[2]
+    q_hat = usque_step(h, omega_L, y_B, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, chi, qs, s, l_buf, tmp)
+    omega_hat[0] = -(omega_L[0] - x[3])
+    omega_hat[1] = -(omega_L[1] - x[4])
+    omega_hat[2] = omega_L[2] - x[5]
+    usque_diagnostics(x, p, s, diag)
+    return q_hat
+
+
 class Usque(EstimatorCore):
     """USQUE estimator core (see the module docstring for the algorithm and the reset).
 
@@ -152,7 +182,9 @@ class Usque(EstimatorCore):
         self.s = np.zeros(4)
         self._l = np.zeros((N, N))
         self._tmp = np.zeros((N, N))
-        self.bias_hat = self.x[3:].copy()
+        self.diag = np.zeros(6)
+        """Diagnostics after the last step: bias_hat (3), sigma_att, sigma_bias, dp_norm."""
+        usque_diagnostics(self.x, self.P, self.s, self.diag)
         self._repairs_logged = 0
 
     def on_update(self, q_adcs, omega_adcs):
@@ -166,20 +198,23 @@ class Usque(EstimatorCore):
         self.s[S_HAVE_SIGMA] = 0.0
 
     def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        y_B = np.array([-b_magn_L[0], -b_magn_L[1], b_magn_L[2]])  # R_LCT<-B b_magn (Eq. 1)
         t = self.tun
-        self.q_hat = usque_step(h, np.asarray(omega_gyro_L, dtype=float), y_B, np.asarray(b_ref_N, dtype=float),
-                                t.sigma_v, t.sigma_u, t.sigma_magn, self.q_ref, self.x, self.P, self.chi, self.qs,
-                                self.s, self._l, self._tmp)
-        self.bias_hat = self.x[3:].copy()
-        self.omega_hat = np.array([-(omega_gyro_L[0] - self.x[3]), -(omega_gyro_L[1] - self.x[4]),
-                                   omega_gyro_L[2] - self.x[5]])
+        self.omega_hat = np.empty(3)
+        self.q_hat = usque_advance(h, np.asarray(omega_gyro_L, dtype=float), np.asarray(b_magn_L, dtype=float),
+                                   np.asarray(b_ref_N, dtype=float), t.sigma_v, t.sigma_u, t.sigma_magn, self.q_ref,
+                                   self.x, self.P, self.chi, self.qs, self.s, self._l, self._tmp, self.omega_hat,
+                                   self.diag)
         if self.s[S_REPAIRS] > self._repairs_logged:
             # log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding
             self._repairs_logged = 10 ** math.ceil(math.log10(self.s[S_REPAIRS] + 0.5)) - 1
             log.warning("USQUE covariance was not positive definite; repaired (%d so far)", int(self.s[S_REPAIRS]))
 
     # -- diagnostics (ICD) -------------------------------------------------------------------------
+    @property
+    def bias_hat(self) -> np.ndarray:
+        """Estimated gyro bias, rad/s, LCT frame (a copy)."""
+        return self.x[3:].copy()
+
     @property
     def sigma_att(self) -> float:
         return math.sqrt(max(self.P[0, 0] + self.P[1, 1] + self.P[2, 2], 0.0))

@@ -185,6 +185,38 @@ def usquesd_step(h, omega_B_meas, y_B, b_N, torque_B, inertia, sigma_q_dp, sigma
     return unit(quat_mult(dp_to_dq(x[:3], A_GRP, F_GRP), q_ref))
 
 
+@njit
+def usquesd_diagnostics(x, p, s, diag):
+    """``diag = [sigma_att, sigma_omega, dp_norm]`` from the filter state (the ICD's diagnostic
+    outputs, in the order the FMU declares them)."""
+    diag[0] = math.sqrt(max(p[0, 0] + p[1, 1] + p[2, 2], 0.0))
+    diag[1] = math.sqrt(max(p[3, 3] + p[4, 4] + p[5, 5], 0.0))
+    diag[2] = s[S_DP_NORM]
+
+
+@njit
+def usquesd_advance(h, omega_gyro_L, b_magn_L, b_N, torque_B, inertia, sigma_q_dp, sigma_q_omega, sigma_gyro,
+                    sigma_magn, hold_rate, q_ref, x, p, chi, qs, s, l_buf, tmp, omega_hat, diag):
+    """:func:`usquesd_step` from the samples as the LCT delivers them, with the outputs written in
+    place: ``omega_hat`` (the predicted rate, body) and ``diag`` (:func:`usquesd_diagnostics`).
+    Returns ``q_hat``. One compiled call per step, the rotations to body axes included
+    (R_LCT<-B = diag(-1, -1, 1) is its own inverse, Eq. 1)."""
+    w_b = np.empty(3)
+    y_b = np.empty(3)
+    w_b[0] = -omega_gyro_L[0]
+    w_b[1] = -omega_gyro_L[1]
+    w_b[2] = omega_gyro_L[2]
+    y_b[0] = -b_magn_L[0]
+    y_b[1] = -b_magn_L[1]
+    y_b[2] = b_magn_L[2]
+    q_hat = usquesd_step(h, w_b, y_b, b_N, torque_B, inertia, sigma_q_dp, sigma_q_omega, sigma_gyro, sigma_magn,
+                         hold_rate, q_ref, x, p, chi, qs, s, l_buf, tmp)
+    for i in range(3):
+        omega_hat[i] = x[3 + i]
+    usquesd_diagnostics(x, p, s, diag)
+    return q_hat
+
+
 class Usquesd(EstimatorCore):
     """USQUESD estimator core (see the module docstring).
 
@@ -217,6 +249,9 @@ class Usquesd(EstimatorCore):
         self._l = np.zeros((N, N))
         self._tmp = np.zeros((N, N))
         self.omega_hat = self.x[3:].copy()
+        self.diag = np.zeros(3)
+        """Diagnostics after the last step: sigma_att, sigma_omega, dp_norm."""
+        usquesd_diagnostics(self.x, self.P, self.s, self.diag)
         self._repairs_logged = 0
 
     def on_update(self, q_adcs, omega_adcs):
@@ -233,15 +268,13 @@ class Usquesd(EstimatorCore):
         self.s[S_HAVE_SIGMA] = 0.0
 
     def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        # R_LCT<-B is its own inverse (Eq. 1): body = diag(-1, -1, 1) LCT
-        w_b = np.array([-omega_gyro_L[0], -omega_gyro_L[1], omega_gyro_L[2]])
-        y_b = np.array([-b_magn_L[0], -b_magn_L[1], b_magn_L[2]])
         t = self.tun
-        self.q_hat = usquesd_step(h, w_b, y_b, np.asarray(b_ref_N, dtype=float),
-                                  np.asarray(torque_B, dtype=float), self.inertia, t.sigma_Q_dp, t.sigma_Q_omega,
-                                  t.sigma_gyro, t.sigma_magn, self.hold_rate, self.q_ref, self.x, self.P,
-                                  self.chi, self.qs, self.s, self._l, self._tmp)
-        self.omega_hat = self.x[3:].copy()
+        self.omega_hat = np.empty(3)
+        self.q_hat = usquesd_advance(h, np.asarray(omega_gyro_L, dtype=float), np.asarray(b_magn_L, dtype=float),
+                                     np.asarray(b_ref_N, dtype=float), np.asarray(torque_B, dtype=float),
+                                     self.inertia, t.sigma_Q_dp, t.sigma_Q_omega, t.sigma_gyro, t.sigma_magn,
+                                     self.hold_rate, self.q_ref, self.x, self.P, self.chi, self.qs, self.s, self._l,
+                                     self._tmp, self.omega_hat, self.diag)
         if self.s[S_REPAIRS] > self._repairs_logged:
             # log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding
             self._repairs_logged = 10 ** math.ceil(math.log10(self.s[S_REPAIRS] + 0.5)) - 1

@@ -33,15 +33,18 @@ class EstimatorUsque(EstimatorSlave):
                                           " rad/s")
         self.v_dp_norm = self.add_real("dp_norm", None, "output", "norm of the updated local error dp before"
                                        " its reset (Eq. 24), rad")
+        # the core's ``diag`` array has this layout: copied in one slice every step
+        self._diag = slice(self.v_bias_hat.start, self.v_dp_norm + 1)
+        assert (self.v_sigma_att, self.v_sigma_bias) == (self.v_bias_hat.stop, self.v_bias_hat.stop + 1)
 
     def make_core(self):
         over = {name: float(self._r[vr]) for name, vr in self.v_over.items()}
         return Usque(reset=self.reset, q0=self.r(self.v_q0), tuning=self.tuning, regime=self.regime, **over)
 
+    def start(self):
+        self._diag_out = self._r[self._diag]
+        super().start()
+
     def write_diagnostics(self):
-        c = self.core
-        r = self._r
-        r[self.v_bias_hat] = c.bias_hat
-        r[self.v_sigma_att] = c.sigma_att
-        r[self.v_sigma_bias] = c.sigma_bias
-        r[self.v_dp_norm] = c.dp_norm
+        # bias_hat, sigma_att, sigma_bias, dp_norm
+        self._diag_out[:] = self.core.diag

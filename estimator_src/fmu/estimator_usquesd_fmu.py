@@ -43,6 +43,9 @@ class EstimatorUsquesd(EstimatorSlave):
                                            " covariance, rad/s")
         self.v_dp_norm = self.add_real("dp_norm", None, "output", "norm of the updated local error dp before"
                                        " its reset (Eq. 24), rad")
+        # the core's ``diag`` array has this layout: copied in one slice every step
+        self._diag = slice(self.v_sigma_att, self.v_dp_norm + 1)
+        assert self.v_dp_norm - self.v_sigma_att == 2 and self.v_sigma_omega == self.v_sigma_att + 1
 
     def make_core(self):
         over = {name: float(self._r[vr]) for name, vr in self.v_over.items()}
@@ -50,9 +53,10 @@ class EstimatorUsquesd(EstimatorSlave):
                        inertia=self.r(self.v_inertia), reset_rate=self.reset_rate, hold_rate=self.hold_rate,
                        **over)
 
+    def start(self):
+        self._diag_out = self._r[self._diag]
+        super().start()
+
     def write_diagnostics(self):
-        c = self.core
-        r = self._r
-        r[self.v_sigma_att] = c.sigma_att
-        r[self.v_sigma_omega] = c.sigma_omega
-        r[self.v_dp_norm] = c.dp_norm
+        # sigma_att, sigma_omega, dp_norm
+        self._diag_out[:] = self.core.diag
