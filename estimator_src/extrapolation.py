@@ -34,6 +34,7 @@ import numpy as np
 
 from estimator_src.base import EstimatorCore
 from lct_common.attitude import align_hemisphere, error_quat, quat_from_rotvec, quat_mult, quat_normalize
+from lct_common.jit import njit
 
 LINEAR, GEODESIC = 0, 1
 
@@ -45,6 +46,14 @@ def rotvec_of(dq: np.ndarray) -> np.ndarray:
     if nv < 1e-15:
         return 2.0 * d[:3].copy()
     return (2.0 * math.atan2(nv, d[3]) / nv) * d[:3]
+
+
+@njit
+def extrapolate(method, s, q_k, q_km1, phi):
+    """``q_hat`` at ``s = (t - t_k) / (t_k - t_{k-1})`` (module docstring), in one compiled call."""
+    if method == LINEAR:
+        return quat_normalize(q_k + s * (q_k - q_km1))
+    return quat_mult(quat_from_rotvec(s * phi), q_k)
 
 
 class Extrapolation(EstimatorCore):
@@ -80,8 +89,4 @@ class Extrapolation(EstimatorCore):
         self.elapsed += h
         if self.q_km1 is None or not self.interval > 0.0:
             return
-        s = self.elapsed / self.interval
-        if self.method == LINEAR:
-            self.q_hat = quat_normalize(self.q_k + s * (self.q_k - self.q_km1))
-        else:
-            self.q_hat = quat_mult(quat_from_rotvec(s * self.phi), self.q_k)
+        self.q_hat = extrapolate(self.method, self.elapsed / self.interval, self.q_k, self.q_km1, self.phi)

@@ -19,6 +19,19 @@ import numpy as np
 
 from estimator_src.base import EstimatorCore
 from lct_common.attitude import R_LCT_B, quat_propagate
+from lct_common.jit import njit
+
+
+@njit
+def propagate_gyro(q, omega_gyro_L, h, omega_B):
+    """One step: ``omega_B = R_B<-LCT omega_gyro`` (written in place; Eq. 1, ``R_B<-LCT = R_LCT<-B``),
+    then the exact step of Eq. 6-7 for the held rate; returns ``q(t + h)``. One compiled call."""
+    for i in range(3):
+        acc = 0.0
+        for j in range(3):
+            acc += R_LCT_B[i, j] * omega_gyro_L[j]
+        omega_B[i] = acc
+    return quat_propagate(q, omega_B, h)
 
 
 class Propagation(EstimatorCore):
@@ -28,6 +41,5 @@ class Propagation(EstimatorCore):
         self.q_hat = np.array(q_adcs, dtype=float)
 
     def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        omega_B = R_LCT_B @ omega_gyro_L  # Eq. 1: R_B<-LCT = R_LCT<-B
-        self.q_hat = quat_propagate(self.q_hat, omega_B, h)  # Eq. 6-7, exact for the held rate
-        self.omega_hat = omega_B
+        self.omega_hat = np.empty(3)
+        self.q_hat = propagate_gyro(self.q_hat, np.asarray(omega_gyro_L, dtype=float), h, self.omega_hat)
