@@ -75,7 +75,8 @@ class VectorSlave(Fmi2Slave):
         self._inputs: list[tuple[str, slice]] = []
         self._quat_inputs: list[tuple[str, slice]] = []
         self._failed = False
-        self._idx_cache: dict[tuple, np.ndarray] = {}
+        self._idx_cache: dict[tuple, tuple] = {}
+        self._last_get = self._last_set = (None, None, None)
 
     # -- declaration -------------------------------------------------------------------------------
     def add_real(self, name, n=None, causality="output", description="", start=0.0, variability=None):
@@ -243,22 +244,39 @@ class VectorSlave(Fmi2Slave):
         where = f" at t = {t:.6f} s" if t is not None else ""
         self.log(f"[{self.instance_name}] {msg}{where}", Fmi2Status.error)
 
-    # Batched access: one gather/scatter on the value array, index arrays cached per request.
-    def _index(self, vrs):
+    # Batched access: one gather/scatter on the value array. A request is resolved once (checked,
+    # and turned into a view when its references are consecutive, as the master's are) and cached;
+    # the request the host repeats every step is recognised by a list comparison.
+    def _selection(self, vrs):
+        """``(view, idx)`` for a request: ``view`` the array view of consecutive references (else
+        None), ``idx`` the index array."""
         key = tuple(vrs)
-        idx = self._idx_cache.get(key)
-        if idx is None:
+        sel = self._idx_cache.get(key)
+        if sel is None:
             idx = np.asarray(key, dtype=np.intp)
             if idx.size and (idx.min() < 0 or idx.max() >= len(self.vars) or not self._is_real[idx].all()):
                 raise TypeError(f"value references {list(key)} are not all Real variables")
-            self._idx_cache[key] = idx
-        return idx
+            consecutive = idx.size > 0 and bool((np.diff(idx) == 1).all())
+            sel = (self._r[idx[0]:idx[-1] + 1] if consecutive else None, idx)
+            self._idx_cache[key] = sel
+        return sel
 
     def get_real(self, vrs):
-        return self._r[self._index(vrs)].tolist()
+        last_vrs, view, idx = self._last_get
+        if vrs != last_vrs:
+            view, idx = self._selection(vrs)
+            self._last_get = (list(vrs), view, idx)
+        return view.tolist() if view is not None else self._r[idx].tolist()
 
     def set_real(self, vrs, values):
-        self._r[self._index(vrs)] = values
+        last_vrs, view, idx = self._last_set
+        if vrs != last_vrs:
+            view, idx = self._selection(vrs)
+            self._last_set = (list(vrs), view, idx)
+        if view is not None:
+            view[:] = values
+        else:
+            self._r[idx] = values
 
 
 class EstimatorSlave(VectorSlave):
