@@ -27,8 +27,20 @@ def _common(p, default_out):
     p.add_argument("--no-build", action="store_true", help="use the FMUs in fmus/ as they are")
 
 
+def _check_args(args) -> None:
+    """Refuse option values that cannot give a result, before anything runs."""
+    if not args.duration > 0:
+        raise SystemExit(f"error: --duration must be positive, got {args.duration:g} s")
+    if not 0 <= args.window < args.duration:
+        raise SystemExit(f"error: --window ({args.window:g} s) must lie in [0, --duration) = [0, {args.duration:g}) s: "
+                         "the RMSEs are taken after it")
+    if args.plant_step is not None and not args.plant_step > 0:
+        raise SystemExit(f"error: --plant-step must be positive, got {args.plant_step:g} s")
+
+
 def _prepare(args) -> Path:
     """Build the FMUs (incremental) and pack the scenario archives; return their folder."""
+    _check_args(args)
     from orchestrator import ssp_pack
     from orchestrator.build import FMU_DIR, build_all
 
