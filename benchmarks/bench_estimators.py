@@ -370,4 +370,9 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    code = main()
+    # Leave without C destructors: pythonfmu's exit-time teardown can abort a Python host after
+    # the work is done (pythonfmu issues 213, 228; see tests/conftest.py).
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code or 0)

@@ -13,6 +13,7 @@ Run: ``.venv/bin/python benchmarks/bench_plant.py``
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 import time
@@ -154,4 +155,9 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    code = main()
+    # Leave without C destructors: pythonfmu's exit-time teardown can abort a Python host after
+    # the work is done (pythonfmu issues 213, 228; see tests/conftest.py).
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code or 0)

@@ -9,3 +9,24 @@ def built_fmus():
     from orchestrator.build import build_one, discover
 
     return {src.model_identifier: build_one(src)[0] for src in discover()}
+
+
+# pythonfmu 0.7.0 tears down its embedded-Python helper thread from a C destructor when the
+# process exits; in a Python host that already finalised its interpreter this sometimes aborts
+# ("corrupted double-linked list", SIGABRT) after everything has run (pythonfmu issues 213, 228).
+# The test process loads FMUs in-process, so once pytest has reported, leave without running
+# the C destructors and keep pytest's own exit status.
+def pytest_sessionfinish(session, exitstatus):
+    session.config._lct_exitstatus = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    import os
+    import sys
+
+    status = getattr(config, "_lct_exitstatus", None)
+    if status is not None and os.environ.get("LCT_HARD_EXIT", "1") == "1":
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
