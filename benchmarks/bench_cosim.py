@@ -180,4 +180,4 @@ if __name__ == "__main__":
     # the work is done (pythonfmu issues 213, 228; see tests/conftest.py).
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(code or 0)
+    os._exit(code if isinstance(code, int) else 0)

@@ -267,7 +267,9 @@ from estimator_src.{mod} import {cls}
 c = {cls}()
 w = np.array([0.1, 0.2, -0.1]); b = np.array([1e-5, 2e-5, -1e-5])
 c.step(0.005, w, b, b, np.array([0.0, 0.0, 0.0, 1.0]), w, 1, np.zeros(3))
-print(time.perf_counter() - t0)
+print(time.perf_counter() - t0, flush=True)
+import os
+os._exit(0)  # no C destructors: pythonfmu's exit-time teardown can abort (issues 213, 228)
 """
 
 
@@ -298,7 +300,9 @@ fmu.setupExperiment(startTime=0.0)
 fmu.enterInitializationMode()
 fmu.exitInitializationMode()
 fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.005)
-print(time.perf_counter() - t0)
+print(time.perf_counter() - t0, flush=True)
+import os
+os._exit(0)  # no C destructors: pythonfmu's exit-time teardown can abort (issues 213, 228)
 """
 
 
@@ -375,4 +379,4 @@ if __name__ == "__main__":
     # the work is done (pythonfmu issues 213, 228; see tests/conftest.py).
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(code or 0)
+    os._exit(code if isinstance(code, int) else 0)
