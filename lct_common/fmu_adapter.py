@@ -158,11 +158,16 @@ class VectorSlave(Fmi2Slave):
 
     # -- FMI ---------------------------------------------------------------------------------------------
     def exit_initialization_mode(self):
+        # Never raise into pythonfmu: its C++ wrapper releases the instance's Python objects when
+        # an exception reaches it, and releases them again when the host frees the instance, a
+        # use-after-free that later crashes the host's garbage collector. A bad parameter is
+        # logged here and every following step is refused with the reason.
         try:
             self.start()
-        except Exception as exc:  # a bad parameter: report it, the host sees fmi2Error
-            self._error(f"initialisation failed: {exc}")
-            raise
+        except Exception as exc:
+            self._init_error = f"initialisation failed: {exc}"
+            self._error(self._init_error)
+            self._failed = True
 
     def reset(self):
         """fmi2Reset: start values back, core rebuilt on the next initialisation."""
@@ -171,10 +176,12 @@ class VectorSlave(Fmi2Slave):
         for name, v in self._other_starts.items():
             setattr(self, name, v)
         self._failed = False
+        self._init_error = None
 
     def do_step(self, current_time, step_size):
         if self._failed:
-            self._error("the instance is in an error state; reset or free it", current_time)
+            why = getattr(self, "_init_error", None) or "an earlier step failed"
+            self._error(f"the instance is in an error state ({why}); reset or free it", current_time)
             return False
         if not (step_size > 0.0) or not math.isfinite(step_size):
             self._error(f"communication step size must be positive and finite, got {step_size!r}",

@@ -141,17 +141,36 @@ def test_step_two_instances_reset_and_bad_step(unzipped):
 
 
 def test_bad_parameter_is_an_error_not_a_crash(unzipped):
+    # pythonfmu cannot return fmi2Error from exitInitializationMode without an exception, and an
+    # exception there corrupts the host (lct_common.fmu_adapter): the bad parameter is logged at
+    # initialisation and every step is refused with the reason.
     from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import (
+        calloc,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+        free,
+    )
 
+    messages = []
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: messages.append((status, msg.decode())))
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     md = read_model_description(unzipped)
     vr = {x.name: x.valueReference for x in md.modelVariables}
     f = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="CubeSatPlant", instanceName="bad")
-    f.instantiate()
+    f.instantiate(callbacks=cb, loggingOn=True)
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
     f.setInteger([vr["control_mode"]], [7])
-    with pytest.raises(FMICallException):
-        f.exitInitializationMode()
+    f.exitInitializationMode()
+    assert any(s == 3 and "initialisation failed" in m and "control_mode" in m for s, m in messages), messages
+    with pytest.raises(FMICallException, match="discard"):
+        f.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.005)
+    assert "control_mode" in messages[-1][1]
     f.freeInstance()
 
 
