@@ -87,8 +87,15 @@ def quat_inv(q):
 @njit
 def attitude_matrix(q):
     """Attitude matrix ``A(q)`` (inertial to body) of a unit quaternion."""
-    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
     a = np.empty((3, 3))
+    attitude_matrix_into(q, a)
+    return a
+
+
+@njit
+def attitude_matrix_into(q, a):
+    """``A(q)`` written into the preallocated 3x3 array ``a`` (for allocation-free kernels)."""
+    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
     a[0, 0] = q1 * q1 - q2 * q2 - q3 * q3 + q4 * q4
     a[0, 1] = 2.0 * (q1 * q2 + q3 * q4)
     a[0, 2] = 2.0 * (q1 * q3 - q2 * q4)
@@ -98,7 +105,6 @@ def attitude_matrix(q):
     a[2, 0] = 2.0 * (q1 * q3 + q2 * q4)
     a[2, 1] = 2.0 * (q2 * q3 - q1 * q4)
     a[2, 2] = -q1 * q1 - q2 * q2 + q3 * q3 + q4 * q4
-    return a
 
 
 @njit

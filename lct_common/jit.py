@@ -42,6 +42,8 @@ def _folder_digest(folder: str) -> str:
     return h.hexdigest()
 
 
+_SHARED_DIR = os.path.dirname(os.path.abspath(__file__))
+
 if JIT_ENABLED:
     import numba
     from numba.core import caching as _caching
@@ -49,8 +51,9 @@ if JIT_ENABLED:
     class _ContentKeyedCacheLocator(_caching.UserProvidedCacheLocator):
         """Cache directory named after the source folder's content, not its path.
 
-        Hashing the whole folder (not only the one file) also invalidates a kernel's cache
-        when a kernel it calls from a sibling module changes, which numba's own cache misses.
+        Hashing the whole folder (not only the one file), and with it the shared
+        ``lct_common`` folder, also invalidates a kernel's cache when a kernel it calls from a
+        sibling module or from ``lct_common`` changes, which numba's own cache misses.
         """
 
         _digests: dict[str, str] = {}
@@ -61,7 +64,11 @@ if JIT_ENABLED:
             folder = os.path.dirname(os.path.abspath(py_file))
             digest = self._digests.get(folder)
             if digest is None:
-                digest = self._digests[folder] = _folder_digest(folder)
+                # the shared kernels every package calls are part of every key
+                digest = _folder_digest(folder)
+                if folder != _SHARED_DIR:
+                    digest = hashlib.sha1((digest + _folder_digest(_SHARED_DIR)).encode()).hexdigest()
+                self._digests[folder] = digest
             self._cache_path = str(cache_dir() / f"{os.path.basename(folder)}_{digest}")
 
         @classmethod

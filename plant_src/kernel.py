@@ -13,7 +13,13 @@ import math
 
 import numpy as np
 
-from lct_common.attitude import align_hemisphere, attitude_matrix, quat_from_matrix, quat_propagate
+from lct_common.attitude import (
+    align_hemisphere,
+    attitude_matrix,
+    attitude_matrix_into,
+    quat_from_matrix,
+    quat_propagate,
+)
 from lct_common.jit import njit
 from plant_src.adcs import bdot_dipole, pointing_law, wahba_svd, wheel_torques
 from plant_src.dynamics import rk4_step
@@ -133,21 +139,6 @@ N_RND_ADCS = 22
 
 
 @njit
-def att_into(q, a):
-    """Attitude matrix A(q) (inertial to body) written into the 3x3 array ``a``."""
-    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
-    a[0, 0] = q1 * q1 - q2 * q2 - q3 * q3 + q4 * q4
-    a[0, 1] = 2.0 * (q1 * q2 + q3 * q4)
-    a[0, 2] = 2.0 * (q1 * q3 - q2 * q4)
-    a[1, 0] = 2.0 * (q1 * q2 - q3 * q4)
-    a[1, 1] = -q1 * q1 + q2 * q2 - q3 * q3 + q4 * q4
-    a[1, 2] = 2.0 * (q2 * q3 + q1 * q4)
-    a[2, 0] = 2.0 * (q1 * q3 + q2 * q4)
-    a[2, 1] = 2.0 * (q2 * q3 - q1 * q4)
-    a[2, 2] = -q1 * q1 - q2 * q2 + q3 * q3 + q4 * q4
-
-
-@njit
 def mv3_into(a, v, out):
     """out = a v for a 3x3 matrix (no allocation)."""
     v0, v1, v2 = v[0], v[1], v[2]
@@ -230,7 +221,7 @@ def _tau_cached(tick, env, x, pf, pq, surfaces, scr):
 def _slow_torques(x, pf, surfaces, r_n, v_n, sun_n, eclipse, out, scr):
     """SRP + drag torque (B frame) at the state ``x`` into ``out`` (``scr``: scratch, no allocation)."""
     a = scr[0:9].reshape((3, 3))
-    att_into(x, a)
+    attitude_matrix_into(x, a)
     tmp = scr[18:21]
     vb = scr[21:24]
     dsx = sun_n[0] - r_n[0]
@@ -371,7 +362,7 @@ def do_lct(x, t_s, pf, pq, igrf, phi, g0, g1, gn, gyro_bias_l, aux, xg, ist, rnd
         aux[A_WLPREV + c] = w_l[c]
         aux[A_NPREV + c] = pf[F_GSIG] * rnd_lct[j, c]
     a = scr[0:9].reshape((3, 3))
-    att_into(x, a)
+    attitude_matrix_into(x, a)
     b_l = scr[27:30]
     mv3_into(a, b_n, b_l)
     b_l[0] = -b_l[0]
@@ -542,7 +533,7 @@ def write_outputs(x, tick, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, a
     ecl = env[E_ECL] != 0.0
     dist = pi[I_DIST] != 0
     a = scr[0:9].reshape((3, 3))
-    att_into(x, a)
+    attitude_matrix_into(x, a)
     tx = 0.0
     ty = 0.0
     tz = 0.0
