@@ -19,8 +19,10 @@ What the base class does for every FMU:
   (``shared/NOTES.md``);
 - before each step the Real inputs are checked for NaN/inf, ``q_adcs`` (if declared) for a
   unit norm, and the step size for being positive; a failure, or any exception inside the
-  core, is reported as fmi2Error with a log message that names the variable (or the
-  exception) and the simulation time, never as a crash of the host;
+  core, refuses the step (fmi2Discard, pythonfmu's only non-fatal failure status) with an
+  error-level log message that names the variable (or the exception) and the simulation time,
+  never as a crash of the host; a bad parameter is logged at initialisation and refuses every
+  step (no exception ever reaches pythonfmu: see ``exit_initialization_mode``);
 - ``fmi2Reset`` returns the instance to its start values and rebuilds the core.
 """
 
