@@ -58,25 +58,12 @@ class _Instance:
     """An FMU2Slave with a logger that keeps the messages, and the variable lookup."""
 
     def __init__(self, path, md, unzipdir, name):
-        from fmpy.fmi2 import (
-            FMU2Slave,
-            calloc,
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-            free,
-        )
+        from fmpy.fmi2 import FMU2Slave
+
+        from orchestrator.fmi_callbacks import logging_callbacks
 
         self.messages: list[tuple[int, str]] = []
-
-        def logger(env, inst, status, category, message):
-            self.messages.append((int(status), (message or b"").decode(errors="replace")))
-
-        self._cb = fmi2CallbackFunctions()
-        self._cb.logger = fmi2CallbackLoggerTYPE(logger)
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._cb = logging_callbacks(lambda status, text: self.messages.append((status, text)))
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(callbacks=self._cb, loggingOn=True)

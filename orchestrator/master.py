@@ -154,15 +154,9 @@ class _Instance:
 
     def __init__(self, spec: ComponentSpec, system: SystemSpec):
         from fmpy import read_model_description
-        from fmpy.fmi2 import (
-            FMU2Slave,
-            calloc,
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-            free,
-        )
+        from fmpy.fmi2 import FMU2Slave
+
+        from orchestrator.fmi_callbacks import logging_callbacks
 
         self.name = spec.name
         fmu_file = system.root / spec.source
@@ -174,15 +168,11 @@ class _Instance:
         self.default_step_s = float(de.stepSize) if de is not None and de.stepSize else None
         self.messages: list[str] = []
 
-        def logger(env, inst, status, category, message):
-            text = (message or b"").decode(errors="replace")
+        def keep(status, text):  # the last 20 messages, for error reports
             self.messages.append(f"[{STATUS.get(status, status)}] {text}")
             del self.messages[:-20]
 
-        self._cb = fmi2CallbackFunctions()
-        self._cb.logger = fmi2CallbackLoggerTYPE(logger)
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._cb = logging_callbacks(keep)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=str(unzip),
                              modelIdentifier=self.model_identifier, instanceName=spec.name)
         self.fmu.instantiate(callbacks=self._cb, loggingOn=True)

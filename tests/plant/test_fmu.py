@@ -145,20 +145,11 @@ def test_bad_parameter_is_an_error_not_a_crash(unzipped):
     # exception there corrupts the host (lct_common.fmu_adapter): the bad parameter is logged at
     # initialisation and every step is refused with the reason.
     from fmpy.fmi1 import FMICallException
-    from fmpy.fmi2 import (
-        calloc,
-        fmi2CallbackAllocateMemoryTYPE,
-        fmi2CallbackFreeMemoryTYPE,
-        fmi2CallbackFunctions,
-        fmi2CallbackLoggerTYPE,
-        free,
-    )
+
+    from orchestrator.fmi_callbacks import logging_callbacks
 
     messages = []
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: messages.append((status, msg.decode())))
-    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    cb = logging_callbacks(lambda status, text: messages.append((status, text)))
     md = read_model_description(unzipped)
     vr = {x.name: x.valueReference for x in md.modelVariables}
     f = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="CubeSatPlant", instanceName="bad")
