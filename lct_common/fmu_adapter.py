@@ -327,6 +327,26 @@ class EstimatorSlave(VectorSlave):
     def declare(self):
         """Declare the estimator's own parameters and diagnostic outputs."""
 
+    # -- the filters' shared declarations ---------------------------------------------------------
+    def declare_presets(self, overrides):
+        """``tuning`` and ``regime`` (Table 2 presets) and one Real parameter per ``(name, description)``
+        of ``overrides``, whose negative start value means "take the preset"."""
+        self.add_int("tuning", "parameter", "tuning preset: 0 = paper Table 2 as printed, 1 = consistent with"
+                     " the simulated sensors", 1)
+        self.add_int("regime", "parameter", "Table 2 initial values: 0 = dynamic, 1 = nominal", 0)
+        self.v_over = {name: self.add_real(name, None, "parameter", desc + "; negative = from the preset", -1.0)
+                       for name, desc in overrides}
+
+    def preset_kwargs(self):
+        """The core's keyword arguments for the presets and the overrides declared above."""
+        over = {name: float(self._r[vr]) for name, vr in self.v_over.items()}
+        return {"tuning": self.tuning, "regime": self.regime, **over}
+
+    def declare_diagnostics(self, first, last):
+        """The outputs from slot ``first`` to slot ``last`` (inclusive) receive the core's ``diag`` array,
+        in one slice copy per step; the FMU declares them consecutively in ``diag``'s order."""
+        self._diag = slice(first, last + 1)
+
     def make_core(self):  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -340,6 +360,8 @@ class EstimatorSlave(VectorSlave):
         self._torque_in = torque
         self._q_hat_out = r[self.v_q_hat]
         self._omega_hat_out = r[self.v_omega_hat]
+        diag = getattr(self, "_diag", None)
+        self._diag_out = r[diag] if diag is not None else None
         self._write_outputs()
 
     def step(self, t, h):
@@ -351,10 +373,8 @@ class EstimatorSlave(VectorSlave):
         core = self.core
         self._q_hat_out[:] = core.q_hat
         self._omega_hat_out[:] = core.omega_hat
-        self.write_diagnostics()
-
-    def write_diagnostics(self):
-        """Copy the core's diagnostic values into the output variables (filters override)."""
+        if self._diag_out is not None:
+            self._diag_out[:] = core.diag
 
 
 _ZERO3 = np.zeros(3)

@@ -20,12 +20,7 @@ class EstimatorUsque(EstimatorSlave):
         self.description = "USQUE unscented filter (Crassidis & Markley 2003): attitude error and gyro bias"
 
     def declare(self):
-        self.add_int("tuning", "parameter", "tuning preset: 0 = paper Table 2 as printed, 1 = consistent with"
-                     " the simulated sensors", 1)
-        self.add_int("regime", "parameter", "Table 2 initial values: 0 = dynamic, 1 = nominal", 0)
-        self.v_over = {}
-        for name, desc in _OVERRIDES:
-            self.v_over[name] = self.add_real(name, None, "parameter", desc + "; negative = from the preset", -1.0)
+        self.declare_presets(_OVERRIDES)
         self.v_bias_hat = self.add_real("bias_hat", 3, "output", "estimated gyro bias, rad/s, LCT frame")
         self.v_sigma_att = self.add_real("sigma_att", None, "output",
                                          "sqrt of the trace of the attitude-error covariance, rad")
@@ -33,18 +28,8 @@ class EstimatorUsque(EstimatorSlave):
                                           " rad/s")
         self.v_dp_norm = self.add_real("dp_norm", None, "output", "norm of the updated local error dp before"
                                        " its reset (Eq. 24), rad")
-        # the core's ``diag`` array has this layout: copied in one slice every step
-        self._diag = slice(self.v_bias_hat.start, self.v_dp_norm + 1)
-        assert (self.v_sigma_att, self.v_sigma_bias) == (self.v_bias_hat.stop, self.v_bias_hat.stop + 1)
+        # the core's ``diag``: bias_hat, sigma_att, sigma_bias, dp_norm
+        self.declare_diagnostics(self.v_bias_hat.start, self.v_dp_norm)
 
     def make_core(self):
-        over = {name: float(self._r[vr]) for name, vr in self.v_over.items()}
-        return Usque(reset=self.reset, q0=self.r(self.v_q0), tuning=self.tuning, regime=self.regime, **over)
-
-    def start(self):
-        self._diag_out = self._r[self._diag]
-        super().start()
-
-    def write_diagnostics(self):
-        # bias_hat, sigma_att, sigma_bias, dp_norm
-        self._diag_out[:] = self.core.diag
+        return Usque(reset=self.reset, q0=self.r(self.v_q0), **self.preset_kwargs())

@@ -25,12 +25,7 @@ class EstimatorUsquesd(EstimatorSlave):
         self.description = "USQUESD unscented filter with the satellite dynamics: attitude error and body rate"
 
     def declare(self):
-        self.add_int("tuning", "parameter", "tuning preset: 0 = paper Table 2 as printed, 1 = consistent with"
-                     " the simulated sensors", 1)
-        self.add_int("regime", "parameter", "Table 2 initial values: 0 = dynamic, 1 = nominal", 0)
-        self.v_over = {}
-        for name, desc in _OVERRIDES:
-            self.v_over[name] = self.add_real(name, None, "parameter", desc + "; negative = from the preset", -1.0)
+        self.declare_presets(_OVERRIDES)
         self.v_inertia = self.add_real("inertia", 3, "parameter", "principal moments of inertia Ix, Iy, Iz,"
                                        " kg.m2 (Eq. 14)", start=list(INERTIA_DEFAULT))
         self.add_bool("reset_rate", "parameter", "at an ADCS reset also set the rate to omega_adcs"
@@ -43,20 +38,9 @@ class EstimatorUsquesd(EstimatorSlave):
                                            " covariance, rad/s")
         self.v_dp_norm = self.add_real("dp_norm", None, "output", "norm of the updated local error dp before"
                                        " its reset (Eq. 24), rad")
-        # the core's ``diag`` array has this layout: copied in one slice every step
-        self._diag = slice(self.v_sigma_att, self.v_dp_norm + 1)
-        assert self.v_dp_norm - self.v_sigma_att == 2 and self.v_sigma_omega == self.v_sigma_att + 1
+        # the core's ``diag``: sigma_att, sigma_omega, dp_norm
+        self.declare_diagnostics(self.v_sigma_att, self.v_dp_norm)
 
     def make_core(self):
-        over = {name: float(self._r[vr]) for name, vr in self.v_over.items()}
-        return Usquesd(reset=self.reset, q0=self.r(self.v_q0), tuning=self.tuning, regime=self.regime,
-                       inertia=self.r(self.v_inertia), reset_rate=self.reset_rate, hold_rate=self.hold_rate,
-                       **over)
-
-    def start(self):
-        self._diag_out = self._r[self._diag]
-        super().start()
-
-    def write_diagnostics(self):
-        # sigma_att, sigma_omega, dp_norm
-        self._diag_out[:] = self.core.diag
+        return Usquesd(reset=self.reset, q0=self.r(self.v_q0), inertia=self.r(self.v_inertia),
+                       reset_rate=self.reset_rate, hold_rate=self.hold_rate, **self.preset_kwargs())
