@@ -52,8 +52,13 @@ from orchestrator.ssp_gen import NS, OSP_ANNOTATION_TYPE, ticks
 STATUS = {0: "fmi2OK", 1: "fmi2Warning", 2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal", 5: "fmi2Pending"}
 TICK_S = 1e-6
 
-_IO = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
-_STEP = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+# PYFUNCTYPE: the FMI functions are called with the GIL held. fmpy's prototypes (CFUNCTYPE)
+# release it around each call, and a pythonfmu FMU takes it straight back (PyGILState_Ensure)
+# to run its Python slave: two GIL hand-overs per call for nothing in this single-threaded loop.
+# Holding it is also right for native FMUs here (no other Python thread needs to run meanwhile);
+# the FMU's logger callback takes the GIL re-entrantly either way.
+_IO = ctypes.PYFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+_STEP = ctypes.PYFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
 
 
 class CosimError(RuntimeError):
@@ -410,12 +415,22 @@ def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
 
     src_real, src_int = [], []   # (component, connector)
     wanted = None if cfg.record_sources is None else set(cfg.record_sources)
+    out_type = {(src.name, con): typ for src in sources for con, typ in src.outputs}
+    # The scratch row is ordered by first use in the sinks' connection order, so that the Real
+    # inputs of each sink usually form one contiguous slice of it (the estimators share one
+    # input block; USQUESD's torque follows it): such a sink is set straight from the row.
+    for se, sc, _, _ in conns:
+        key = (se, sc)
+        lst = src_real if out_type.get(key, "Real") == "Real" else src_int
+        if key not in lst:
+            lst.append(key)
     for src in sources:
-        needed = {c[1] for c in conns if c[0] == src.name}
         for con, typ in src.outputs:
-            if wanted is not None and con not in wanted and con not in needed:
+            if wanted is not None and con not in wanted:
                 continue
-            (src_real if typ == "Real" else src_int).append((src.name, con))
+            lst = src_real if typ == "Real" else src_int
+            if (src.name, con) not in lst:
+                lst.append((src.name, con))
     scratch = np.zeros(max(len(src_real), 1))
     iscratch = np.zeros(max(len(src_int), 1), dtype=np.int32)
     src_reads = []   # (instance, component, vr addr, n, value addr, int vr addr, n int, int value addr)
@@ -462,13 +477,20 @@ def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
                 rin.append((real_key[(se, sc)], i.vr(ec)))
             else:
                 iin.append((int_key[(se, sc)], i.vr(ec)))
-        rvals = np.zeros(len(rin))
+        rin.sort()  # by position in the scratch row (the set's value order follows it)
+        ridx = np.array([a for a, _ in rin], dtype=np.intp)
         ivals = np.zeros(len(iin), dtype=np.int32)
         rvr = np.array([b for _, b in rin], dtype=np.uint32)
         ivr = np.array([b for _, b in iin], dtype=np.uint32)
-        sink_sets[s.name] = (i, i.component, np.array([a for a, _ in rin], dtype=np.intp), rvals, addr(rvr),
-                             len(rin), addr(rvals), np.array([a for a, _ in iin], dtype=np.intp), ivals,
-                             addr(ivr), len(iin), addr(ivals), rvr, ivr)
+        if len(rin) and bool((np.diff(ridx) == 1).all()):
+            rvals = scratch[ridx[0]:ridx[-1] + 1]   # a view: the set reads the row itself
+            gather = None
+        else:
+            rvals = np.zeros(len(rin))
+            gather = ridx
+        sink_sets[s.name] = (i, i.component, gather, rvals, addr(rvr),
+                             len(rin), addr(rvals) if len(rin) else 0, np.array([a for a, _ in iin], dtype=np.intp),
+                             ivals, addr(ivr), len(iin), addr(ivals), rvr, ivr)
 
     # Schedule over one hyper-period of base steps.
     hyper = 1
@@ -552,7 +574,8 @@ def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
                 break
         for i, comp, ridx, rvals, rvr, nr, rva, iidx, ivals, ivr, ni, iva, rvr_a, ivr_a in setters:
             a = perf()
-            take(scratch, ridx, out=rvals)
+            if ridx is not None:
+                take(scratch, ridx, out=rvals)
             st = i.set_real(comp, rvr, nr, rva)
             if st:
                 raise fail(i, "fmi2SetReal", st, t, find_bad_set(i, i.set_real, rvr_a, rvals))
