@@ -2,7 +2,8 @@
 ``benchmarks/results/bench_cosim.json``.
 
 1. Real-time factor of one regime (dynamic, 800 s by default) with all six FMUs through the
-   orchestrator's master.
+   orchestrator's master, in one process and, in a fresh process, with ``workers=2`` (the
+   estimators split over two processes; the recording must be byte-identical).
 2. In the same process, right after: a plain Python loop that calls the same numerical cores
    directly (the plant core ``plant_src.plant.CubeSatPlant`` and the five estimator cores),
    with the same parameters, the same exchange order and a record buffer of the same outputs.
@@ -33,12 +34,21 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def cosim(ssp: Path, duration: float):
+def cosim(ssp: Path, duration: float, workers: int = 1):
     from orchestrator.master import RunConfig, run
 
     t0 = time.perf_counter()
-    rec = run(RunConfig(ssp, stop_time_s=duration))
+    rec = run(RunConfig(ssp, stop_time_s=duration, workers=workers))
     return rec, time.perf_counter() - t0
+
+
+def cosim_digest(ssp: Path, duration: float, workers: int):
+    """A run in a fresh process: its timing and a digest of the whole recording."""
+    import hashlib
+
+    rec, wall = cosim(ssp, duration, workers)
+    digest = hashlib.sha256(np.ascontiguousarray(rec.rows).tobytes()).hexdigest()
+    return rec.timing, wall, digest
 
 
 def plain_loop(rec_meta: dict, duration: float, h: float = 0.005):
@@ -123,6 +133,13 @@ def main(argv=None) -> int:
 
     with ProcessPoolExecutor(1, mp_context=mp.get_context("forkserver")) as pool:
         ref, wall_plain, names = pool.submit(plain_loop, rec.meta, args.duration).result()
+    # The same regime with the estimators split over two processes (orchestrator.master,
+    # ``workers=2``), in a fresh interpreter too; its recording must be the same bytes.
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("forkserver")) as pool:
+        par_timing, par_wall_setup, par_digest = pool.submit(cosim_digest, ssp, args.duration, 2).result()
+    import hashlib
+
+    par_same = par_digest == hashlib.sha256(np.ascontiguousarray(rec.rows).tobytes()).hexdigest()
     diff = np.zeros(len(ref), dtype=bool)
     for j, e in enumerate(names):
         diff |= np.any(ref[:, 19 + 7 * j:19 + 7 * j + 4] != rec.block(f"{e}.q_hat", 4), axis=1)
@@ -142,6 +159,10 @@ def main(argv=None) -> int:
         "cosim_wall_s": round(rec.timing["wall_s"], 3),
         "cosim_wall_with_setup_s": round(wall_cosim, 3),
         "real_time_factor": round(args.duration / rec.timing["wall_s"], 1),
+        "two_process_wall_s": round(par_timing["wall_s"], 3),
+        "two_process_real_time_factor": round(args.duration / par_timing["wall_s"], 1),
+        "two_process_partition": par_timing.get("partition"),
+        "two_process_recording_identical": bool(par_same),
         "plain_loop_wall_s": round(wall_plain, 3),
         "plain_loop_real_time_factor": round(args.duration / wall_plain, 1),
         "plain_loop_outputs_identical": bool(same),
@@ -154,6 +175,8 @@ def main(argv=None) -> int:
     }
     print(f"one {args.duration:g} s regime, 6 FMUs: {rec.timing['wall_s']:.2f} s wall "
           f"(+{wall_cosim - rec.timing['wall_s']:.2f} s load/init), real-time factor {result['real_time_factor']}")
+    print(f"the same regime in two processes {par_timing.get('partition')}: {par_timing['wall_s']:.2f} s, "
+          f"real-time factor {result['two_process_real_time_factor']}, recording identical: {par_same}")
     print(f"plain loop over the same cores: {wall_plain:.2f} s (RTF {result['plain_loop_real_time_factor']}), "
           f"estimator outputs identical to the co-simulation: {same} (until t = {identical_until_s:g} s)")
     print(f"FMI overhead: {overhead_us:.1f} µs per FMU and step "

@@ -266,6 +266,13 @@ class RunConfig:
     """Source outputs to record (default every connector output of the sources)."""
     progress: object = None
     """Called as ``progress(t_s)`` about once per simulated second."""
+    workers: int = 1
+    """Processes that step the components. 1: all in this one. n > 1: the sources (the plant)
+    and the first sinks stay here; the other sinks are dealt to n - 1 worker processes (the
+    last ``len(sinks) // n`` sinks of the ``.ssd`` order to each, unless ``partition`` says
+    otherwise). The results are identical; see :func:`_run_parallel`."""
+    partition: list[list[str]] | None = None
+    """Names of the sinks of each worker process (one list per worker), instead of the default."""
 
 
 @dataclass
@@ -310,21 +317,31 @@ def run(cfg: RunConfig) -> Recording:
             raise ValueError(f"connection {se} -> {ee}: only sources (components without connected inputs) may "
                              "feed others in this master")
 
+    stop = cfg.stop_time_s if cfg.stop_time_s is not None else system.stop_time_s
+    if stop is None:
+        raise ValueError("no stop time: give one or set the default experiment")
+    plan = _schedule(cfg, system, specs, sources, conns, stop)
+    groups = _partition(cfg, specs, sources)
+    if not groups:
+        return _run_here(cfg, system, specs, sources, conns, plan)
+    return _run_parallel(cfg, system, specs, sources, conns, plan, groups)
+
+
+def _run_here(cfg, system, specs, sources, conns, plan, extra_vars=(), alloc=np.zeros, published=None,
+              poll=None) -> Recording:
     instances: list[_Instance] = []
-    rec = None
     try:
         for spec in specs:
             instances.append(_Instance(spec, system))
         inst = {i.name: i for i in instances}
-        meta = _initialise(cfg, system, specs, inst)
-        rec = _loop(cfg, system, specs, sources, conns, inst, meta)
-        return rec
+        meta = _initialise(cfg, system, specs, inst, extra_vars)
+        return _loop(cfg, system, specs, sources, conns, inst, meta, plan, alloc, published, poll)
     finally:
         for i in instances:
             i.free()
 
 
-def _initialise(cfg, system, specs, inst) -> dict:
+def _initialise(cfg, system, specs, inst, extra_vars=()) -> dict:
     """Choose the parameter sets, apply them and the overrides, initialise every FMU."""
     applied = {}
     chosen = {}
@@ -355,8 +372,11 @@ def _initialise(cfg, system, specs, inst) -> dict:
         applied[spec.name] = {k: (v if not isinstance(v, np.generic) else v.item()) for k, v in values.items()}
     # A name of the set that no component has is a typo, or belongs to a component left out:
     # kept in the run's facts (the tests require it to be empty for the full system).
-    unresolved = sorted(n for n in all_names if not any(n in inst[s.name].vars for s in specs))
-    unmatched = sorted(n for n in cfg.overrides.get("*", {}) if not any(n in inst[s.name].vars for s in specs))
+    # (``extra_vars``: the variable names of the components that run in worker processes)
+    extra = set(extra_vars)
+    unresolved = sorted(n for n in all_names if n not in extra and not any(n in inst[s.name].vars for s in specs))
+    unmatched = sorted(n for n in cfg.overrides.get("*", {})
+                       if n not in extra and not any(n in inst[s.name].vars for s in specs))
     stop = cfg.stop_time_s if cfg.stop_time_s is not None else system.stop_time_s
     if stop is None:
         raise ValueError("no stop time: give one or set the default experiment")
@@ -379,11 +399,19 @@ def _initialise(cfg, system, specs, inst) -> dict:
             "model_identifiers": {s.name: inst[s.name].model_identifier for s in specs}}
 
 
-def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
-    # Periods in ticks.
+def _default_step_s(system: SystemSpec, spec: ComponentSpec) -> float | None:
+    from fmpy import read_model_description
+
+    de = read_model_description(str(system.root / spec.source)).defaultExperiment
+    return float(de.stepSize) if de is not None and de.stepSize else None
+
+
+def _schedule(cfg, system, specs, sources, conns, stop_time_s) -> dict:
+    """Periods (ticks), base step, recording period and the layout of the sources' outputs:
+    everything the main loop and the worker processes must agree on."""
     period = {}
     for spec in specs:
-        p = cfg.periods_s.get(spec.name, spec.period_s or inst[spec.name].default_step_s)
+        p = cfg.periods_s.get(spec.name, spec.period_s or _default_step_s(system, spec))
         if p is None:
             raise ValueError(f"{spec.name}: no step size (no osp:StepSizeHint and no FMU default experiment)")
         period[spec.name] = ticks(p)
@@ -391,7 +419,7 @@ def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
     for p in period.values():
         base = math.gcd(base, p)
     t0_ticks = round(system.start_time_s / TICK_S)
-    n_ticks = round((meta["stop_time_s"] - system.start_time_s) / TICK_S)
+    n_ticks = round((stop_time_s - system.start_time_s) / TICK_S)
     for spec in specs:
         if n_ticks % period[spec.name]:
             raise ValueError(f"{spec.name}: duration {n_ticks} µs is not a whole number of its period "
@@ -404,14 +432,6 @@ def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
                 raise ValueError(f"{s.name}: period {period[s.name]} µs is not a multiple of its source "
                                  f"{src.name}'s {period[src.name]} µs (its inputs would not be sampled at its "
                                  "communication points)")
-
-    # Source outputs: one scratch row (Real) and one int32 row (Integer). Every array handed to
-    # C below is allocated once; its address is taken once (``.ctypes.data`` costs ~1 µs a call).
-    keep: list = []  # the arrays whose addresses are used, kept alive
-
-    def addr(a):
-        keep.append(a)
-        return a.ctypes.data
 
     src_real, src_int = [], []   # (component, connector)
     wanted = None if cfg.record_sources is None else set(cfg.record_sources)
@@ -431,6 +451,31 @@ def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
             lst = src_real if typ == "Real" else src_int
             if (src.name, con) not in lst:
                 lst.append((src.name, con))
+    columns = ["time"] + [f"{c}.{n}" for c, n in src_real] + [f"{c}.{n}" for c, n in src_int]
+    for s in sink_specs:
+        columns += [f"{s.name}.{n}" for n, typ in s.outputs if typ == "Real"]
+    return {"period": period, "base": base, "t0_ticks": t0_ticks, "n_ticks": n_ticks, "rec_period": rec_period,
+            "n_rows": n_ticks // rec_period + 1, "src_real": src_real, "src_int": src_int, "columns": columns}
+
+
+def _loop(cfg, system, specs, sources, conns, inst, meta, plan, alloc=np.zeros, published=None,
+          poll=None) -> Recording:
+    """The main loop over ``specs`` (the sources and the sinks of this process). ``alloc`` makes
+    the recording array (shared memory when worker processes read it), ``published[0]`` receives
+    the number of rows recorded so far, ``poll()`` is called about once per simulated second
+    (it raises to stop the run)."""
+    period, base, t0_ticks, n_ticks = plan["period"], plan["base"], plan["t0_ticks"], plan["n_ticks"]
+    rec_period, src_real, src_int = plan["rec_period"], plan["src_real"], plan["src_int"]
+    sink_specs = [s for s in specs if s not in sources]
+
+    # Source outputs: one scratch row (Real) and one int32 row (Integer). Every array handed to
+    # C below is allocated once; its address is taken once (``.ctypes.data`` costs ~1 µs a call).
+    keep: list = []  # the arrays whose addresses are used, kept alive
+
+    def addr(a):
+        keep.append(a)
+        return a.ctypes.data
+
     scratch = np.zeros(max(len(src_real), 1))
     iscratch = np.zeros(max(len(src_int), 1), dtype=np.int32)
     src_reads = []   # (instance, component, vr addr, n, value addr, int vr addr, n int, int value addr)
@@ -453,8 +498,8 @@ def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
         columns += [f"{s.name}.{n}" for n in outs]
         sink_outs.append((i, addr(np.array([i.vr(n) for n in outs], dtype=np.uint32)), col, len(outs)))
         col += len(outs)
-    n_rows = n_ticks // rec_period + 1
-    data = np.zeros((n_rows, len(columns)))
+    n_rows = plan["n_rows"]
+    data = alloc((n_rows, len(columns)))
     row_bytes = data.strides[0]
     data_addr = addr(data)
     sink_reads = [(i, i.component, vra, data_addr + c0 * 8, n) for i, vra, c0, n in sink_outs]
@@ -570,6 +615,8 @@ def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
                 if st:
                     raise fail(i, "fmi2GetReal", st, t)
             row += 1
+            if published is not None:
+                published[0] = row
             if last:
                 break
         for i, comp, ridx, rvals, rvr, nr, rva, iidx, ivals, ivr, ni, iva, rvr_a, ivr_a in setters:
@@ -593,8 +640,16 @@ def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
             n_steps[i.name] += 1
             if st:
                 raise fail(i, "fmi2DoStep", st, t)
-        if progress is not None and k % progress_every == 0:
-            progress(t)
+        if k % progress_every == 0:
+            if progress is not None:
+                progress(t)
+            if poll is not None:
+                rec.nrows = row
+                try:
+                    poll()
+                except CosimError as err:
+                    err.recording = rec
+                    raise
     wall = (perf() - wall0) * 1e-9
     rec.nrows = row
     rec.timing = {
@@ -610,3 +665,393 @@ def _loop(cfg, system, specs, sources, conns, inst, meta) -> Recording:
     rec.meta["periods_s"] = {s.name: period[s.name] * TICK_S for s in specs}
     rec.meta["record_period_s"] = rec_period * TICK_S
     return rec
+
+
+# -- worker processes ---------------------------------------------------------------------------------------
+# The estimators do not feed the plant back (only sources feed sinks in this master), so a sink
+# can follow the sources at any distance: its inputs at t are the sources' outputs at t, which
+# the main process records anyway. With ``workers`` > 1 the main process records into shared
+# memory and publishes the number of rows written after each row; each worker process steps its
+# sinks from those rows as soon as they are there, records the sinks' outputs into its own
+# shared block and publishes its own count. No handshake per step: the main process never
+# waits for a worker until the end. The stores of a row precede the store of its count in
+# program order (x86 keeps that order for other cores; the count is read before the row).
+# The FMUs, the values they receive and the order of their calls are those of the one-process
+# run, so the recording is identical (tests/cosim/test_master.py).
+
+_ABORT, _FAILED = 1, 2
+
+
+def _partition(cfg, specs, sources) -> list[list[ComponentSpec]]:
+    sinks = [s for s in specs if s not in sources]
+    if cfg.partition is not None:
+        by_name = {s.name: s for s in sinks}
+        groups = []
+        for names in cfg.partition:
+            unknown = [n for n in names if n not in by_name]
+            if unknown:
+                raise ValueError(f"partition: {unknown} are not sinks of this run (sinks: {sorted(by_name)})")
+            groups.append([by_name[n] for n in names])
+        flat = [n for g in cfg.partition for n in g]
+        if len(flat) != len(set(flat)):
+            raise ValueError("partition: a component is in two worker groups")
+        return [g for g in groups if g]
+    if cfg.workers < 1:
+        raise ValueError(f"workers must be at least 1, got {cfg.workers}")
+    per = len(sinks) // cfg.workers if cfg.workers > 1 else 0
+    groups = []
+    for w in range(cfg.workers - 1):
+        lo = len(sinks) - (w + 1) * per
+        if per:
+            groups.insert(0, sinks[lo:lo + per])
+    return groups
+
+
+def _shared(shape, dtype=np.float64):
+    from multiprocessing import shared_memory
+
+    nbytes = max(int(np.prod(shape)) * np.dtype(dtype).itemsize, 1)
+    shm = shared_memory.SharedMemory(create=True, size=nbytes)
+    arr = np.ndarray(shape, dtype=dtype, buffer=shm.buf)
+    arr[...] = 0
+    return shm, arr
+
+
+def _run_parallel(cfg, system, specs, sources, conns, plan, groups) -> Recording:
+    import multiprocessing as mp
+
+    worker_names = [[s.name for s in g] for g in groups]
+    in_worker = {n for g in worker_names for n in g}
+    main_specs = [s for s in specs if s.name not in in_worker]
+    extra_vars = set()
+    from fmpy import read_model_description
+
+    for g in groups:
+        for spec in g:
+            extra_vars |= {v.name for v in read_model_description(str(system.root / spec.source)).modelVariables}
+    n_rows = plan["n_rows"]
+    shms = []
+    main_ctr_shm, main_ctr = _shared((2,), np.int64)   # rows published, abort flag
+    shms.append(main_ctr_shm)
+    data_shm = [None]
+
+    def alloc(shape):
+        shm, arr = _shared(shape)
+        shms.append(shm)
+        data_shm[0] = shm
+        return arr
+
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    ctx = mp.get_context(method)
+    workers = []
+    try:
+        # The main process's columns are known before its FMUs are loaded: the sources' block
+        # comes first in its recording, and that is all a worker reads.
+        main_cols = ["time"] + [f"{c}.{n}" for c, n in plan["src_real"]] + \
+            [f"{c}.{n}" for c, n in plan["src_int"]]
+        for s in main_specs:
+            if s not in sources:
+                main_cols += [f"{s.name}.{n}" for n, typ in s.outputs if typ == "Real"]
+        # The shared recording exists before any FMU is loaded, so the workers load theirs while
+        # this process loads its own.
+        shared_data = alloc((n_rows, len(main_cols)))
+        for g, names in zip(groups, worker_names):
+            cols = [f"{s.name}.{n}" for s in g for n, typ in s.outputs if typ == "Real"]
+            out_shm, _ = _shared((n_rows, max(len(cols), 1)))
+            ctr_shm, ctr = _shared((2,), np.int64)     # rows published, failed flag
+            shms += [out_shm, ctr_shm]
+            parent, child = ctx.Pipe()
+            job = {"ssp": str(cfg.ssp), "cfg": _cfg_dict(cfg), "names": names, "plan": plan,
+                   "main_columns": main_cols, "main_ctr": main_ctr_shm.name, "data": data_shm[0].name,
+                   "out": out_shm.name, "ctr": ctr_shm.name, "n_out_cols": len(cols)}
+            proc = ctx.Process(target=_worker_main, args=(job, child), daemon=True)
+            workers.append({"proc": proc, "pipe": parent, "ctr": ctr, "out_shm": out_shm, "cols": cols,
+                            "names": names, "job": job, "result": None})
+            proc.start()
+
+        def alloc_and_start(shape):
+            if tuple(shape) != shared_data.shape:
+                raise RuntimeError(f"recording layout {shape} differs from the planned {shared_data.shape}")
+            return shared_data
+
+        def poll():
+            for w in workers:
+                if w["ctr"][1] == _FAILED or (not w["proc"].is_alive() and w["ctr"][0] < n_rows):
+                    raise _worker_error(w)
+
+        try:
+            rec = _run_here(cfg, system, main_specs, sources, conns, plan, extra_vars, alloc_and_start,
+                            main_ctr, poll)
+        except BaseException as err:
+            main_ctr[1] = _ABORT
+            for w in workers:
+                _collect(w, timeout=10.0)
+            if isinstance(err, CosimError) and getattr(err, "recording", None) is not None:
+                err.recording = _merge(err.recording, workers, plan)
+            raise
+        wall0 = time.perf_counter()
+        for w in workers:
+            _collect(w, timeout=None)
+        for w in workers:
+            if w["result"] is None or not w["result"].get("ok"):
+                err = _worker_error(w)
+                err.recording = _merge(rec, workers, plan)
+                raise err
+        waited = time.perf_counter() - wall0
+        out = _merge(rec, workers, plan)
+        out.timing["wall_s"] = rec.timing["wall_s"] + waited
+        out.timing["real_time_factor"] = (out.timing["simulated_s"] / out.timing["wall_s"]
+                                          if out.timing["wall_s"] > 0 else math.inf)
+        out.timing["workers"] = 1 + len(workers)
+        out.timing["partition"] = [[s.name for s in main_specs]] + worker_names
+        return out
+    finally:
+        for w in workers:
+            if w["proc"].is_alive():
+                w["proc"].terminate()
+                w["proc"].join(5.0)
+        for shm in shms:
+            try:
+                shm.close()
+            except BufferError:   # a view of it is still referenced; the mapping goes with it
+                pass
+            try:
+                shm.unlink()
+            except FileNotFoundError:
+                pass
+
+
+def _cfg_dict(cfg) -> dict:
+    return {"ssp": str(cfg.ssp), "scenario": cfg.scenario, "stop_time_s": cfg.stop_time_s,
+            "overrides": cfg.overrides, "periods_s": cfg.periods_s, "record_sources": cfg.record_sources}
+
+
+def _collect(w, timeout):
+    """Wait for a worker's result (``timeout`` None: as long as it is alive)."""
+    if w["proc"].pid is None:   # never started: the main process failed before its loop
+        return
+    if w["result"] is not None or not w["proc"].is_alive() and not w["pipe"].poll():
+        w["proc"].join(1.0)
+        return
+    deadline = None if timeout is None else time.monotonic() + timeout
+    while True:
+        if w["pipe"].poll(0.05):
+            try:
+                w["result"] = w["pipe"].recv()
+            except EOFError:
+                w["result"] = None
+            break
+        if not w["proc"].is_alive() or (deadline is not None and time.monotonic() > deadline):
+            break
+    w["proc"].join(1.0)
+
+
+def _worker_error(w) -> CosimError:
+    r = w["result"]
+    if r is None and w["pipe"].poll(1.0):
+        try:
+            r = w["result"] = w["pipe"].recv()
+        except EOFError:
+            r = None
+    if r and r.get("error"):
+        e = r["error"]
+        return CosimError(e["message"], e.get("component"), e.get("call"), e.get("variable"), e.get("time_s"))
+    code = w["proc"].exitcode
+    return CosimError(f"the worker process stepping {w['names']} stopped without a result (exit code {code})",
+                      w["names"][0] if w["names"] else None, "worker", None, None)
+
+
+def _merge(rec: Recording, workers, plan) -> Recording:
+    """One recording in the one-process column order, ``nrows`` = rows complete in every process."""
+    columns = plan["columns"]
+    nrows = rec.nrows
+    blocks = [(rec.columns, rec.data)]
+    for w in workers:
+        n_done = int(w["ctr"][0])
+        nrows = min(nrows, n_done)
+        arr = np.ndarray((plan["n_rows"], max(len(w["cols"]), 1)), dtype=np.float64, buffer=w["out_shm"].buf)
+        blocks.append((w["cols"], arr))
+    data = np.zeros((plan["n_rows"], len(columns)))
+    where = {c: j for j, c in enumerate(columns)}
+    for cols, arr in blocks:
+        idx = [where[c] for c in cols]
+        if idx:
+            data[:nrows, idx] = arr[:nrows, :len(cols)]
+    out = Recording(list(columns), data, nrows, dict(rec.meta), dict(rec.timing))
+    comps = dict(out.timing.get("components", {}))
+    for w in workers:
+        r = w["result"] or {}
+        comps.update(r.get("timing", {}))
+        for key in ("parameter_sets", "parameters", "model_identifiers"):
+            if key in r.get("meta", {}):
+                out.meta.setdefault(key, {}).update(r["meta"][key])
+    out.timing["components"] = comps
+    out.error = rec.error
+    return out
+
+
+def _worker_main(job, pipe):  # pragma: no cover - runs in a child process (tests/cosim cover it)
+    """Entry point of a worker process: step ``job["names"]`` from the shared recording."""
+    import os
+    from multiprocessing import shared_memory
+
+    result = {"ok": False}
+    shms = []
+    try:
+        shm_main = shared_memory.SharedMemory(name=job["main_ctr"])
+        shm_data = shared_memory.SharedMemory(name=job["data"])
+        shm_out = shared_memory.SharedMemory(name=job["out"])
+        shm_ctr = shared_memory.SharedMemory(name=job["ctr"])
+        shms = [shm_main, shm_data, shm_out, shm_ctr]
+        plan = job["plan"]
+        main_ctr = np.ndarray((2,), dtype=np.int64, buffer=shm_main.buf)
+        src = np.ndarray((plan["n_rows"], len(job["main_columns"])), dtype=np.float64, buffer=shm_data.buf)
+        out = np.ndarray((plan["n_rows"], max(job["n_out_cols"], 1)), dtype=np.float64, buffer=shm_out.buf)
+        ctr = np.ndarray((2,), dtype=np.int64, buffer=shm_ctr.buf)
+        c = job["cfg"]
+        cfg = RunConfig(Path(c["ssp"]), scenario=c["scenario"], stop_time_s=c["stop_time_s"],
+                        overrides=c["overrides"], periods_s=c["periods_s"], record_sources=c["record_sources"])
+        result = _worker_run(cfg, job, plan, main_ctr, src, out, ctr)
+    except CosimError as err:
+        result = {"ok": False, "error": {"message": str(err), "component": err.component, "call": err.call,
+                                         "variable": err.variable, "time_s": err.time_s}}
+    except BaseException as err:  # noqa: BLE001 - reported to the main process, which raises it
+        result = {"ok": False, "error": {"message": f"worker {job['names']}: {type(err).__name__}: {err}",
+                                         "component": job["names"][0] if job["names"] else None,
+                                         "call": "worker"}}
+    finally:
+        if not result.get("ok") and shms:
+            try:
+                np.ndarray((2,), dtype=np.int64, buffer=shms[3].buf)[1] = _FAILED
+            except Exception:  # noqa: BLE001
+                pass
+        try:
+            pipe.send(result)
+        except Exception:  # noqa: BLE001
+            pass
+        for shm in shms:
+            try:
+                shm.close()
+            except BufferError:
+                pass
+        # pythonfmu's exit-time teardown may abort the interpreter after the work is done
+        os._exit(0)
+
+
+def _worker_run(cfg, job, plan, main_ctr, src, out, ctr) -> dict:
+    system = read_system(cfg.ssp)
+    specs = [c for c in system.components if c.name in job["names"]]
+    instances = []
+    try:
+        for spec in specs:
+            instances.append(_Instance(spec, system))
+        inst = {i.name: i for i in instances}
+        meta = _initialise(cfg, system, specs, inst)
+        period, rec_period, t0_ticks = plan["period"], plan["rec_period"], plan["t0_ticks"]
+        n_rows = plan["n_rows"]
+        where = {name: j for j, name in enumerate(job["main_columns"])}
+        conns = [cn for cn in system.connections if cn[2] in job["names"]]
+        reads, sets = [], {}
+        col = 0
+        keep = []
+
+        def addr(a):
+            keep.append(a)
+            return a.ctypes.data
+
+        out_addr = addr(out)
+        row_bytes = out.strides[0]
+        for s in specs:
+            i = inst[s.name]
+            outs = [n for n, typ in s.outputs if typ == "Real"]
+            reads.append((i, i.component, addr(np.array([i.vr(n) for n in outs], dtype=np.uint32)),
+                          out_addr + col * 8, len(outs)))
+            col += len(outs)
+            types = dict(s.inputs)
+            rin, iin = [], []
+            for se, sc, ee, ec in conns:
+                if ee != s.name:
+                    continue
+                (rin if types.get(ec, "Real") == "Real" else iin).append((where[f"{se}.{sc}"], i.vr(ec)))
+            rvals, ivals = np.zeros(len(rin)), np.zeros(len(iin), dtype=np.int32)
+            rvr = np.array([b for _, b in rin], dtype=np.uint32)
+            ivr = np.array([b for _, b in iin], dtype=np.uint32)
+            sets[s.name] = (i, i.component, np.array([a for a, _ in rin], dtype=np.intp), rvals, addr(rvr), len(rin),
+                            addr(rvals), np.array([a for a, _ in iin], dtype=np.intp), ivals, addr(ivr), len(iin),
+                            addr(ivals))
+        hyper = 1
+        for s in specs:
+            hyper = math.lcm(hyper, period[s.name] // rec_period)
+        phases = []
+        for k in range(hyper):
+            tick = k * rec_period
+            phases.append([(sets[s.name], period[s.name] * TICK_S) for s in specs if tick % period[s.name] == 0])
+        step_ns = {s.name: 0 for s in specs}
+        io_ns = {s.name: 0 for s in specs}
+        n_steps = {s.name: 0 for s in specs}
+        int_sent = {s.name: None for s in specs}
+        perf = time.perf_counter_ns
+        take = np.take
+        avail = 0
+        row = 0
+        wall0 = perf()
+        while row < n_rows:
+            if row >= avail:
+                spins = 0
+                while True:
+                    avail = int(main_ctr[0])
+                    if avail > row:
+                        break
+                    if main_ctr[1] == _ABORT:
+                        ctr[0] = row
+                        return {"ok": False, "aborted": True, "meta": meta}
+                    spins += 1
+                    if spins > 200:
+                        time.sleep(20e-6)
+            t = (t0_ticks + row * rec_period) * TICK_S
+            srow = src[row]
+            off = row * row_bytes
+            for i, comp, vra, a0, n in reads:
+                a = perf()
+                st = i.get_real(comp, vra, n, a0 + off)
+                io_ns[i.name] += perf() - a
+                if st:
+                    ctr[0] = row
+                    raise CosimError(f"{i.name} ({i.model_identifier}): fmi2GetReal returned {STATUS.get(st, st)} at "
+                                     f"t = {t:.6f} s; FMU log: {i.log_tail()}", i.name, "fmi2GetReal", None, t)
+            ctr[0] = row + 1
+            if row == n_rows - 1:
+                break
+            for (i, comp, ridx, rvals, rvr, nr, rva, iidx, ivals, ivr, ni, iva), h in phases[row % hyper]:
+                a = perf()
+                take(srow, ridx, out=rvals)
+                st = i.set_real(comp, rvr, nr, rva)
+                if not st and ni:
+                    ivals[:] = srow[iidx]
+                    key = ivals.tobytes()
+                    if int_sent[i.name] != key:
+                        st = i.set_int(comp, ivr, ni, iva)
+                        int_sent[i.name] = key
+                io_ns[i.name] += perf() - a
+                if st:
+                    ctr[0] = row
+                    raise CosimError(f"{i.name} ({i.model_identifier}): fmi2SetReal/fmi2SetInteger returned "
+                                     f"{STATUS.get(st, st)} at t = {t:.6f} s; FMU log: {i.log_tail()}",
+                                     i.name, "fmi2SetReal", None, t)
+                a = perf()
+                st = i.do_step(comp, t, h, 1)
+                step_ns[i.name] += perf() - a
+                n_steps[i.name] += 1
+                if st:
+                    ctr[0] = row + 1
+                    raise CosimError(f"{i.name} ({i.model_identifier}): fmi2DoStep returned {STATUS.get(st, st)} at "
+                                     f"t = {t:.6f} s; FMU log: {i.log_tail()}", i.name, "fmi2DoStep", None, t)
+            row += 1
+        wall = (perf() - wall0) * 1e-9
+        timing = {s.name: {"steps": n_steps[s.name], "period_s": period[s.name] * TICK_S,
+                           "do_step_us": step_ns[s.name] / 1e3 / max(n_steps[s.name], 1),
+                           "get_set_us": io_ns[s.name] / 1e3 / max(n_steps[s.name], 1)} for s in specs}
+        return {"ok": True, "rows": n_rows, "timing": timing, "meta": meta, "wall_s": wall}
+    finally:
+        for i in instances:
+            i.free()

@@ -131,3 +131,54 @@ def test_each_fmu_alone_with_fmpy_simulate_fmu(system):
             q = np.column_stack([res[f"q_true[{i}]"] for i in range(1, 5)])
             assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
             assert res["adcs_count"][-1] == 2  # updates at t = 0 and 1 s
+
+
+# -- worker processes ----------------------------------------------------------------------------------
+def test_worker_processes_record_exactly_what_one_process_records(system):
+    kw = {"stop_time_s": 3.0, "overrides": {"plant": {"seed": 5}}}
+    one = run(RunConfig(system.ssp("dynamic"), **kw))
+    two = run(RunConfig(system.ssp("dynamic"), workers=2, **kw))
+    n = len(system.estimators) // 2
+    assert two.timing["workers"] == 2
+    assert two.timing["partition"][1] == system.estimators[len(system.estimators) - n:]
+    assert one.columns == two.columns and one.nrows == two.nrows
+    assert np.array_equal(one.rows, two.rows)
+    assert two.meta["parameters"] == one.meta["parameters"]
+    assert two.meta["unresolved_parameters"] == one.meta["unresolved_parameters"] == []
+    assert set(two.timing["components"]) == set(one.timing["components"])
+    assert all(two.timing["components"][e]["steps"] == 600 for e in system.estimators)
+
+
+def test_a_failure_in_a_worker_process_names_the_fmu_the_variable_and_the_time(system, stub_plant, tmp_path):
+    ssp = system.pack(tmp_path / "nan_w.ssp", "dynamic", fmus={"CubeSatPlant": stub_plant})
+    cfg = RunConfig(ssp, stop_time_s=5.0, overrides={"plant": {"fail_at": 0.5, "fail_mode": 2}},
+                    partition=[system.estimators])
+    with pytest.raises(CosimError) as info:
+        run(cfg)
+    err = info.value
+    assert err.component == system.estimators[0] and err.call == "fmi2DoStep"
+    assert err.time_s == pytest.approx(0.5)
+    assert "omega_gyro[2]" in str(err) and "not finite" in str(err)
+    rec = err.recording
+    assert rec.nrows == 101 and rec.col("time")[-1] == pytest.approx(0.5)  # rows t = 0 ... 0.5 s
+
+
+def test_a_failing_plant_with_worker_processes_keeps_the_rows_of_every_process(system, stub_plant, tmp_path):
+    ssp = system.pack(tmp_path / "failing_w.ssp", "dynamic", fmus={"CubeSatPlant": stub_plant})
+    cfg = RunConfig(ssp, stop_time_s=5.0, overrides={"plant": {"fail_at": 1.5, "fail_mode": 1}}, workers=2)
+    with pytest.raises(CosimError) as info:
+        run(cfg)
+    err = info.value
+    assert err.component == "plant" and err.time_s == pytest.approx(1.5)
+    rec = err.recording
+    assert rec.nrows == 301
+    last = system.estimators[-1]
+    assert np.isfinite(rec.block(f"{last}.q_hat", 4)).all()
+    assert np.allclose(np.linalg.norm(rec.block(f"{last}.q_hat", 4), axis=1), 1.0)
+
+
+def test_a_bad_partition_is_refused(system):
+    with pytest.raises(ValueError, match="not sinks"):
+        run(RunConfig(system.ssp("dynamic"), stop_time_s=0.1, partition=[["plant"]]))
+    with pytest.raises(ValueError, match="at least 1"):
+        run(RunConfig(system.ssp("dynamic"), stop_time_s=0.1, workers=0))
