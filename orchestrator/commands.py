@@ -61,9 +61,10 @@ def run_run(args) -> int:
 
     ssp_dir = _prepare(args)
     regime = args.scenario.replace("convergence_", "")
-    tasks = study.plan(ssp_dir, args.duration, args.seed, args.tuning, args.adcs_knowledge, args.estimators,
-                       args.plant_step, regimes=(regime,), convergence=args.scenario.startswith("convergence"),
-                       determined_table=False, consistent_table=False)
+    tasks = study.plan_separate(ssp_dir, args.duration, args.seed, args.tuning, args.adcs_knowledge,
+                                args.estimators, args.plant_step, regimes=(regime,),
+                                convergence=args.scenario.startswith("convergence"), determined_table=False,
+                                consistent_table=False)
     tasks = [t for t in tasks if t.scenario == args.scenario]
     res = study.run_study(tasks, args.out, args.window, jobs=1)
     r = res[tasks[0].name]
@@ -86,6 +87,9 @@ def configure_study(p):
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: 2, or fewer cores)")
     p.add_argument("--no-determined", action="store_true", help="skip the adcs_knowledge=determined table")
     p.add_argument("--no-consistent", action="store_true", help="skip the filters with the consistent tuning")
+    p.add_argument("--separate", action="store_true",
+                   help="one run of the standard system per result (8 runs) instead of one run of the study "
+                        "system per regime; the same numbers, slower")
 
 
 def run_study(args) -> int:
@@ -95,10 +99,20 @@ def run_study(args) -> int:
     ssp_dir = _prepare(args)
     tasks = study.plan(ssp_dir, args.duration, args.seed, args.tuning, args.adcs_knowledge, args.estimators,
                        args.plant_step, determined_table=not args.no_determined,
-                       consistent_table=not args.no_consistent)
+                       consistent_table=not args.no_consistent, separate=args.separate)
     results = study.run_study(tasks, args.out, args.window, jobs=args.jobs)
+    if args.separate:
+        system = ("`ssp/SystemStructure.ssd` (the plant and the five estimators), one run per result "
+                  "(`fmus/<scenario>.ssp`)")
+        runs = ", ".join(f"`{t.name}`" for t in tasks)
+    else:
+        system = (f"`ssp/{ssp_gen.STUDY_SSD}` (`fmus/study_<regime>.ssp`): one run per regime of the plant and "
+                  "every estimator instance; each result below reads its own instances (see "
+                  "`orchestrator/study.py`)")
+        runs = "; ".join(f"`{t.name}` → " + ", ".join(f"`{v.name}`" for v in t.result_views()) for t in tasks)
     setup = {
-        "runs": ", ".join(f"`{t.name}`" for t in tasks),
+        "system": system,
+        "runs": runs,
         "duration": f"{args.duration:g} s per run, plant step "
                     f"{args.plant_step or ssp_gen.DEFAULT_PERIOD_S:g} s, estimators 0.005 s (200 Hz), ADCS 1 Hz",
         "tuning": f"`{args.tuning}` (estimator parameter `tuning` = {ssp_gen.TUNING_CODE[args.tuning]}; "

@@ -159,7 +159,8 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
              "",
              "Garbagnati, Rüddenklau, Schmidt, *Augmenting Attitude Knowledge for Optical Communication "
              "Terminals on CubeSats by Kalman Filter Based Estimation* (SSC25-RAVIII-06), reproduced with the "
-             "CubeSatPlant FMU and the five estimator FMUs co-simulated from `ssp/SystemStructure.ssd`.",
+             "CubeSatPlant FMU and the five estimator FMUs co-simulated from the SSP files of `ssp/` (the system: "
+             "see the set-up).",
              "", "## Set-up", ""]
     for k, v in setup.items():
         parts.append(f"- **{k}**: {v}")

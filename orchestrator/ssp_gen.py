@@ -36,7 +36,7 @@ Run ``python -m orchestrator.ssp_gen`` to rewrite the checked-in files;
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from fractions import Fraction
 from pathlib import Path
 
@@ -94,6 +94,14 @@ class Component:
     period_s: float = DEFAULT_PERIOD_S
     is_plant: bool = False
     is_filter: bool = False
+    estimator: str = ""
+    """The estimator this component is an instance of (its name in the standard system)."""
+    variant: str = "truth"
+    """What distinguishes it in the study system: ``truth``, ``determined``, ``noreset``, ``consistent``."""
+    feeds: tuple[tuple[str, str], ...] = ()
+    """(input vector, plant output vector) where the plant output has another name."""
+    own_parameters: tuple[tuple[str, object], ...] = ()
+    """Values on top of the regime's parameter set (the study system's extra components)."""
 
     @property
     def source(self) -> str:
@@ -105,19 +113,70 @@ def components(plant_period_s: float = DEFAULT_PERIOD_S, estimator_period_s: flo
     """The system: the plant and the five estimators of the ICD, in the master's stepping order."""
     est = estimator_period_s
     return (
-        Component("plant", "CubeSatPlant", (), PLANT_OUTPUTS, plant_period_s, is_plant=True),
-        Component("discretization", "EstimatorDiscretization", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS, est),
-        Component("extrapolation", "EstimatorExtrapolation", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS, est),
-        Component("propagation", "EstimatorPropagation", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS, est),
+        Component("plant", "CubeSatPlant", (), PLANT_OUTPUTS, plant_period_s, is_plant=True, estimator=""),
+        Component("discretization", "EstimatorDiscretization", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS, est,
+                  estimator="discretization"),
+        Component("extrapolation", "EstimatorExtrapolation", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS, est,
+                  estimator="extrapolation"),
+        Component("propagation", "EstimatorPropagation", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS, est,
+                  estimator="propagation"),
         Component("usque", "EstimatorUsque", ESTIMATOR_INPUTS, ESTIMATOR_OUTPUTS + USQUE_DIAGNOSTICS, est,
-                  is_filter=True),
+                  is_filter=True, estimator="usque"),
         Component("usquesd", "EstimatorUsquesd", ESTIMATOR_INPUTS + (Var("torque", 3),),
-                  ESTIMATOR_OUTPUTS + USQUESD_DIAGNOSTICS, est, is_filter=True),
+                  ESTIMATOR_OUTPUTS + USQUESD_DIAGNOSTICS, est, is_filter=True, estimator="usquesd"),
     )
 
 
 ESTIMATORS = tuple(c.name for c in components() if not c.is_plant)
 FILTERS = tuple(c.name for c in components() if c.is_filter)
+
+ADCS_KNOWLEDGE_ERROR_RAD = math.radians(0.1)
+"""Attitude uncertainty the filters take at a reset to a *determined* ADCS attitude (the
+paper's CubeSat platforms: about 0.1 deg of attitude knowledge)."""
+
+DETERMINED_FEEDS = (("q_adcs", "q_det"), ("omega_adcs", "omega_det"))
+"""The plant outputs the ``_determined`` estimators read as their ADCS inputs: the ADCS's own
+determined attitude and rate, held at 1 Hz whatever ``adcs_knowledge`` (what ``q_adcs`` and
+``omega_adcs`` carry when ``adcs_knowledge`` = 1)."""
+STUDY_PLANT_OUTPUTS = PLANT_OUTPUTS + (Var("q_det", 4), Var("omega_det", 3))
+STUDY_VARIANTS = ("truth", "determined", "noreset", "consistent")
+
+
+def study_components(plant_period_s: float = DEFAULT_PERIOD_S, estimator_period_s: float = DEFAULT_PERIOD_S
+                     ) -> tuple[Component, ...]:
+    """The study system: one plant and every estimator instance the paper's study needs.
+
+    - the five estimators fed with the truth (``q_adcs``, the plant at ``adcs_knowledge`` = 0):
+      Table 4, Figures 11, 12;
+    - ``<estimator>_determined``: the five fed with the ADCS's determined attitude and rate
+      (:data:`DETERMINED_FEEDS`); the filters take :data:`ADCS_KNOWLEDGE_ERROR_RAD` as their
+      attitude uncertainty at a reset: Table 4 with a determined ADCS attitude;
+    - ``usque_noreset``, ``usquesd_noreset``: the filters with ``reset`` = false (Table 3,
+      Figures 9, 10);
+    - ``usque_consistent``, ``usquesd_consistent``: the filters with ``tuning`` = 1 (its table,
+      beside the truth-fed discretization and propagation).
+
+    The plant's random numbers and control do not depend on ``adcs_knowledge`` (the ADCS controls
+    with its own determined attitude), so these runs share one plant trajectory.
+    """
+    base = components(plant_period_s, estimator_period_s)
+    plant = replace(base[0], outputs=STUDY_PLANT_OUTPUTS)
+    est = base[1:]
+    out = [plant, *est]
+    for c in est:
+        own = (("sigma_reset_att", ADCS_KNOWLEDGE_ERROR_RAD),) if c.is_filter else ()
+        out.append(replace(c, name=f"{c.name}_determined", variant="determined", feeds=DETERMINED_FEEDS,
+                           own_parameters=own))
+    for variant, own in (("noreset", (("reset", False),)), ("consistent", (("tuning", TUNING_CODE["consistent"]),))):
+        out += [replace(c, name=f"{c.name}_{variant}", variant=variant, own_parameters=own)
+                for c in est if c.is_filter]
+    return tuple(out)
+
+
+def study_component_names(estimators=None, variants=STUDY_VARIANTS) -> list[str]:
+    """The study system's components that instantiate ``estimators`` (default all) in ``variants``."""
+    keep = set(estimators or ESTIMATORS)
+    return [c.name for c in study_components() if c.is_plant or (c.estimator in keep and c.variant in variants)]
 
 
 def connections(comps: tuple[Component, ...]) -> list[tuple[str, str, str, str]]:
@@ -126,11 +185,13 @@ def connections(comps: tuple[Component, ...]) -> list[tuple[str, str, str, str]]
     out_names = {s for v in plant.outputs for s in v.scalars()}
     conns = []
     for c in comps:
+        feeds = dict(c.feeds)
         for v in c.inputs:
-            for s in v.scalars():
-                if s not in out_names:
-                    raise ValueError(f"{c.name}.{s} has no plant output to connect to")
-                conns.append((plant.name, s, c.name, s))
+            src = replace(v, name=feeds.get(v.name, v.name))
+            for s, o in zip(v.scalars(), src.scalars()):
+                if o not in out_names:
+                    raise ValueError(f"{c.name}.{s} has no plant output {o} to connect to")
+                conns.append((plant.name, o, c.name, s))
     return conns
 
 
@@ -246,10 +307,52 @@ def ssd_tree(default_scenario: str = "dynamic", plant_period_s: float = DEFAULT_
     """The ``.ssd``; ``include`` keeps only the named components (tests with a partial system)."""
     comps = tuple(c for c in components(plant_period_s, estimator_period_s) if include is None or c.name in include)
     order = [default_scenario] + [s for s in SCENARIO_ORDER if s != default_scenario]
-    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=dict(NS), version="1.0", name="cubesat_lct")
-    system = etree.SubElement(root, _q("ssd", "System"), name="cubesat_lct",
-                              description="6U CubeSat plant with ADCS and LCT sensors, and five LCT attitude "
-                                          "estimators (shared/ICD.md)")
+    return _system_tree(comps, lambda c: [f"{sc}.ssv" for sc in order], "cubesat_lct",
+                        "6U CubeSat plant with ADCS and LCT sensors, and five LCT attitude estimators (shared/ICD.md)",
+                        stop_time_s)
+
+
+STUDY_REGIMES = ("dynamic", "nominal")
+
+
+def study_parameter_set(c: Component, regime: str) -> Scenario | None:
+    """The study system's own parameter set of component ``c`` in ``regime`` (None: it binds the
+    regime's shared ``<regime>.ssv``): the estimators' values of that set and ``q0``, with the
+    component's own values on top. Named as the regime, so a run chooses it by the same name."""
+    if not c.own_parameters:
+        return None
+    sc = scenarios()[regime]
+    values = {"q0": sc.plant["q0"], **sc.estimators, **dict(c.own_parameters)}
+    what = ", ".join(f"{k} = {str(v).lower() if isinstance(v, bool) else v}" for k, v in c.own_parameters)
+    return Scenario(regime, f"{sc.description}; {c.name}: {what}", {}, values)
+
+
+def study_ssd_tree(default_regime: str = "dynamic", plant_period_s: float = DEFAULT_PERIOD_S,
+                   estimator_period_s: float = DEFAULT_PERIOD_S, stop_time_s: float = STOP_TIME_S,
+                   include: tuple[str, ...] | None = None):
+    """The study system's ``.ssd`` (:func:`study_components`), with ``default_regime`` first."""
+    comps = tuple(c for c in study_components(plant_period_s, estimator_period_s)
+                  if include is None or c.name in include)
+    order = [default_regime] + [r for r in STUDY_REGIMES if r != default_regime]
+
+    def bindings(c):
+        out = []
+        for regime in order:
+            ps = study_parameter_set(c, regime)
+            out.append(f"{regime}.ssv" if ps is None else ssv_tree(ps, inline=True))
+        return out
+
+    return _system_tree(comps, bindings, "cubesat_lct_study",
+                        "The paper's study in one run per regime: the CubeSat plant and every estimator "
+                        "instance (fed with the truth, with the ADCS's determined attitude, without reset, "
+                        "with the consistent tuning; orchestrator/ssp_gen.py)", stop_time_s)
+
+
+def _system_tree(comps, bindings, name: str, description: str, stop_time_s: float):
+    """An ``.ssd``: ``bindings(component)`` lists its parameter sets, each an ``.ssv`` file name or an
+    ``ssv:ParameterSet`` tree to write inline."""
+    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=dict(NS), version="1.0", name=name)
+    system = etree.SubElement(root, _q("ssd", "System"), name=name, description=description)
     elements = etree.SubElement(system, _q("ssd", "Elements"))
     for c in comps:
         e = etree.SubElement(elements, _q("ssd", "Component"), name=c.name, type="application/x-fmu-sharedlibrary",
@@ -261,8 +364,13 @@ def ssd_tree(default_scenario: str = "dynamic", plant_period_s: float = DEFAULT_
                     con = etree.SubElement(cons, _q("ssd", "Connector"), name=s, kind=kind)
                     etree.SubElement(con, _q("ssc", v.type))
         binds = etree.SubElement(e, _q("ssd", "ParameterBindings"))
-        for sc in order:
-            etree.SubElement(binds, _q("ssd", "ParameterBinding"), source=f"{sc}.ssv")
+        for b in bindings(c):
+            if isinstance(b, str):
+                etree.SubElement(binds, _q("ssd", "ParameterBinding"), source=b)
+            else:
+                pv = etree.SubElement(etree.SubElement(binds, _q("ssd", "ParameterBinding")),
+                                      _q("ssd", "ParameterValues"))
+                pv.append(b)
         ann = etree.SubElement(etree.SubElement(e, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
                                type=OSP_ANNOTATION_TYPE)
         etree.SubElement(ann, _q("osp", "StepSizeHint"), value=_fmt(c.period_s))
@@ -280,8 +388,11 @@ def ssd_tree(default_scenario: str = "dynamic", plant_period_s: float = DEFAULT_
     return root
 
 
-def ssv_tree(sc: Scenario):
-    root = etree.Element(_q("ssv", "ParameterSet"), nsmap={"ssv": NS["ssv"], "ssc": NS["ssc"]}, version="1.0",
+def ssv_tree(sc: Scenario, inline: bool = False):
+    """A parameter set: an ``.ssv`` file's root, or (``inline``) one to put in an ``.ssd``, whose
+    root declares the namespaces."""
+    nsmap = None if inline else {"ssv": NS["ssv"], "ssc": NS["ssc"]}
+    root = etree.Element(_q("ssv", "ParameterSet"), nsmap=nsmap, version="1.0",
                          name=sc.name, description=sc.description)
     params = etree.SubElement(root, _q("ssv", "Parameters"))
     for name, typ, value in parameter_values(sc):
@@ -304,11 +415,29 @@ def generate(default_scenario: str = "dynamic", **kw) -> dict[str, bytes]:
     return files
 
 
+STUDY_SSD = "StudySystem.ssd"
+"""The study system's checked-in ``.ssd`` (packed as ``SystemStructure.ssd`` of ``study_<regime>.ssp``)."""
+
+
+def generate_study(default_regime: str = "dynamic", **kw) -> dict[str, bytes]:
+    """The files of a study archive: its ``SystemStructure.ssd`` and the shared regime sets it binds."""
+    files = {"SystemStructure.ssd": to_bytes(study_ssd_tree(default_regime, **kw))}
+    for regime in STUDY_REGIMES:
+        files[f"{regime}.ssv"] = to_bytes(ssv_tree(scenarios()[regime]))
+    return files
+
+
+def checked_in_files() -> dict[str, bytes]:
+    """Every file of ``ssp/``: the standard system, its parameter sets and the study system."""
+    return {**generate(), STUDY_SSD: to_bytes(study_ssd_tree())}
+
+
 def write_all(out_dir: Path = SSP_DIR, **kw) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name, data in generate(**kw).items():
+    files = {**generate(**kw), STUDY_SSD: to_bytes(study_ssd_tree(**kw))}
+    for name, data in files.items():
         p = out_dir / name
         p.write_bytes(data)
         paths.append(p)

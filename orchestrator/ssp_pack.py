@@ -1,4 +1,5 @@
-"""Pack the SSP description and the built FMUs into ``.ssp`` archives (``fmus/<scenario>.ssp``).
+"""Pack the SSP description and the built FMUs into ``.ssp`` archives (``fmus/<scenario>.ssp``,
+and ``fmus/study_<regime>.ssp`` for the study system).
 
 An archive holds ``SystemStructure.ssd`` (written with the archive's scenario as the default,
 i.e. first, parameter set: see ``orchestrator.ssp_gen``), every ``.ssv`` parameter set and the
@@ -31,18 +32,24 @@ def archive_bytes(files: dict[str, bytes]) -> bytes:
 
 
 def pack(out: Path, scenario: str = "dynamic", fmu_paths: dict[str, Path] | None = None,
-         include: tuple[str, ...] | None = None, **periods) -> Path:
+         include: tuple[str, ...] | None = None, study: bool = False, **periods) -> Path:
     """Write one ``.ssp`` archive whose default parameter set is ``scenario``.
 
     ``fmu_paths`` maps model identifiers to FMU files (default ``fmus/<ModelIdentifier>.fmu``);
     ``periods`` (``plant_period_s``, ``estimator_period_s``, ``stop_time_s``) and ``include`` (a
-    subset of the components, for tests) go to the generator.
+    subset of the components, for tests) go to the generator. ``study``: the study system
+    (``ssp_gen.study_ssd_tree``; ``scenario`` is then a regime).
     """
     out = Path(out)
-    files = ssp_gen.generate(default_scenario=scenario, include=include, **periods)
+    if study:
+        files = ssp_gen.generate_study(scenario, include=include, **periods)
+        comps = ssp_gen.study_components()
+    else:
+        files = ssp_gen.generate(default_scenario=scenario, include=include, **periods)
+        comps = ssp_gen.components()
     missing = []
-    for c in ssp_gen.components():
-        if include is not None and c.name not in include:
+    for c in comps:
+        if (include is not None and c.name not in include) or c.source in files:
             continue
         path = Path((fmu_paths or {}).get(c.model_identifier, FMU_DIR / f"{c.model_identifier}.fmu"))
         if not path.is_file():
@@ -62,10 +69,14 @@ def pack(out: Path, scenario: str = "dynamic", fmu_paths: dict[str, Path] | None
 
 
 def pack_all(out_dir: Path = FMU_DIR, echo=print, **kw) -> list[Path]:
-    """One archive per scenario of ``ssp_gen.SCENARIO_ORDER``."""
+    """One archive per scenario of ``ssp_gen.SCENARIO_ORDER``, and ``study_<regime>.ssp`` per regime."""
     paths = []
     for sc in ssp_gen.SCENARIO_ORDER:
         p = pack(Path(out_dir) / f"{sc}.ssp", scenario=sc, **kw)
+        echo(f"packed {p}")
+        paths.append(p)
+    for regime in ssp_gen.STUDY_REGIMES:
+        p = pack(Path(out_dir) / f"study_{regime}.ssp", scenario=regime, study=True, **kw)
         echo(f"packed {p}")
         paths.append(p)
     return paths

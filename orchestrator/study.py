@@ -1,20 +1,37 @@
-"""The paper's study as a set of independent co-simulation runs, run in parallel processes.
+"""The paper's study: one co-simulation per regime over the study system, in parallel processes.
 
-Runs of the default study (800 s each, the paper's Table 2 tuning, ADCS sending the truth):
+The default study is two 800 s runs, ``study_dynamic`` and ``study_nominal``, each over the study
+system of ``orchestrator.ssp_gen.study_components`` (``fmus/study_<regime>.ssp``): one plant and
+every estimator instance the paper's tables need. Each run's recording is then read as several
+*views*, each the columns of one set of components under the estimators' own names, and each
+written and evaluated exactly as a separate run of the standard system would be:
 
-- ``dynamic``, ``nominal``: the plant and the five estimators with 1 Hz resets (Table 4,
-  Figures 7, 8, 11, 12);
-- ``convergence_dynamic``, ``convergence_nominal``: the plant and the two filters without reset
-  (Table 3, Figures 9, 10);
-- ``dynamic_determined``, ``nominal_determined``: as the first two with ``adcs_knowledge`` = 1,
-  the ADCS sending its own determined attitude (its own Table 4); the filters then take the
-  ADCS knowledge error as their attitude uncertainty at a reset (``sigma_reset_att``);
-- ``dynamic_consistent``, ``nominal_consistent``: the filters with the ``consistent`` tuning
-  (matched to the simulated sensors, ``shared/NOTES.md``) beside discretization and propagation.
+- ``dynamic``, ``nominal``: the five estimators fed with the truth (Table 4, Figures 7, 8, 11, 12);
+- ``dynamic_determined``, ``nominal_determined``: the ``<estimator>_determined`` instances fed with
+  the ADCS's own determined attitude and rate (``q_det``, ``omega_det``); the filters take the ADCS
+  knowledge error as their attitude uncertainty at a reset (``sigma_reset_att``): its own Table 4;
+- ``dynamic_consistent``, ``nominal_consistent``: ``usque_consistent``, ``usquesd_consistent``
+  (``tuning`` = 1, matched to the simulated sensors, ``shared/NOTES.md``) beside discretization
+  and propagation;
+- ``convergence_dynamic``, ``convergence_nominal``: ``usque_noreset``, ``usquesd_noreset``
+  (``reset`` = false): Table 3, Figures 9, 10.
+
+Why one run can replace eight: the plant's random numbers and its control do not depend on
+``adcs_knowledge`` (the ADCS always controls with its own determined attitude; the switch only
+chooses what ``q_adcs``/``omega_adcs`` carry), and the FMUs are deterministic and independent of
+each other, so every view holds the numbers of the separate run it stands for (``separate=True``
+in :func:`plan`, ``lctsim study --separate``, runs those eight runs, for comparison).
+
+Options: ``tuning="consistent"`` gives every filter ``tuning`` = 1 (the ``_consistent`` instances
+are then left out: they would repeat the main view); ``knowledge="determined"`` sets the plant's
+``adcs_knowledge`` = 1, so the truth-fed instances receive the determined attitude, gives every
+filter ``sigma_reset_att``, and leaves out the ``_determined`` instances (the main view is then
+named ``<regime>_determined``, as in the separate runs). ``estimators`` keeps only their instances.
 
 Each run is one process task (FMUs run in the host interpreter, so threads would not help);
 the parent shows one progress bar over the simulated seconds of all runs, then writes the
-report (``orchestrator.report``).
+report (``orchestrator.report``). Wall times per step are measured per component inside a run;
+each view reports those of its own components.
 """
 
 from __future__ import annotations
@@ -31,9 +48,21 @@ from orchestrator import ssp_gen
 
 ESTIMATORS = list(ssp_gen.ESTIMATORS)
 FILTERS = list(ssp_gen.FILTERS)
-ADCS_KNOWLEDGE_ERROR_RAD = math.radians(0.1)
-"""Attitude uncertainty the filters take at a reset to a *determined* ADCS attitude (the
-paper's CubeSat platforms: about 0.1 deg of attitude knowledge)."""
+ADCS_KNOWLEDGE_ERROR_RAD = ssp_gen.ADCS_KNOWLEDGE_ERROR_RAD
+assert math.isclose(ADCS_KNOWLEDGE_ERROR_RAD, math.radians(0.1))
+
+
+@dataclass
+class View:
+    """A result read from a run: the components ``components`` (run name -> estimator name)."""
+
+    name: str
+    kind: str = "table4"   # or "convergence"
+    components: dict = field(default_factory=dict)
+    figures: list[str] = field(default_factory=list)
+    feeds: dict = field(default_factory=dict)
+    """Plant columns read from other plant outputs (``q_adcs`` -> ``q_det``): what the view's
+    components received, as the plant of a separate run would have recorded it."""
 
 
 @dataclass
@@ -48,14 +77,72 @@ class Task:
     stop_time_s: float = 800.0
     periods_s: dict = field(default_factory=dict)
     figures: list[str] = field(default_factory=list)
-    kind: str = "table4"   # or "convergence"
+    kind: str = "table4"   # or "convergence", or "study" (then ``views``)
+    views: list[dict] = field(default_factory=list)
+
+    def result_views(self) -> list[View]:
+        """What the run yields: its views, or the run itself under its own name."""
+        if self.views:
+            return [View(**v) for v in self.views]
+        return [View(self.name, self.kind, {c: c for c in self.components if c != "plant"}, list(self.figures))]
+
+
+def _figures(regime: str) -> list[str]:
+    return [f"fig{7 if regime == 'dynamic' else 8}", f"fig{12 if regime == 'dynamic' else 11}"]
 
 
 def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_SEED, tuning: str = "paper",
          knowledge: str = "truth", estimators=None, plant_step_s: float | None = None,
          regimes=("dynamic", "nominal"), convergence: bool = True, determined_table: bool = True,
-         consistent_table: bool = True) -> list[Task]:
-    """The runs of a study (see the module docstring)."""
+         consistent_table: bool = True, separate: bool = False) -> list[Task]:
+    """The runs of a study: one per regime over the study system (see the module docstring), or
+    with ``separate`` one run of the standard system per result."""
+    if separate:
+        return plan_separate(ssp_dir, duration_s, seed, tuning, knowledge, estimators, plant_step_s, regimes,
+                             convergence, determined_table, consistent_table)
+    estimators = list(estimators or ESTIMATORS)
+    filters = [f for f in FILTERS if f in estimators]
+    periods = {"plant": plant_step_s} if plant_step_s else {}
+    with_determined = determined_table and knowledge == "truth"
+    with_consistent = consistent_table and tuning == "paper" and bool(filters)
+    with_convergence = convergence and bool(filters)
+    tasks = []
+    for regime in regimes:
+        views = [View(regime if knowledge == "truth" else f"{regime}_{knowledge}", "table4",
+                      {e: e for e in estimators}, _figures(regime))]
+        if with_determined:
+            views.append(View(f"{regime}_determined", "table4", {f"{e}_determined": e for e in estimators},
+                              feeds=dict(ssp_gen.DETERMINED_FEEDS)))
+        if with_consistent:
+            # beside discretization (Eq. 27's reference) and propagation (what the filters must beat
+            # inside an interval): the truth-fed instances, which the tuning does not touch
+            comps = {e: e for e in ("discretization", "propagation") if e in estimators}
+            views.append(View(f"{regime}_consistent", "table4", {**comps, **{f"{f}_consistent": f for f in filters}}))
+        if with_convergence:
+            views.append(View(f"convergence_{regime}", "convergence", {f"{f}_noreset": f for f in filters}))
+        used = {c for v in views for c in v.components}
+        comps = ["plant"] + [c for c in ssp_gen.study_component_names() if c in used]
+        overrides = {"plant": {"seed": int(seed), "adcs_knowledge": ssp_gen.KNOWLEDGE_CODE[knowledge]}}
+        by_name = {c.name: c for c in ssp_gen.study_components()}
+        for c in comps:
+            comp = by_name[c]
+            if not comp.is_filter:
+                continue
+            ov = {"tuning": ssp_gen.TUNING_CODE["consistent" if comp.variant == "consistent" else tuning]}
+            if knowledge == "determined" or comp.variant == "determined":
+                ov["sigma_reset_att"] = ADCS_KNOWLEDGE_ERROR_RAD
+            overrides[c] = ov
+        tasks.append(Task(f"study_{regime}", str(Path(ssp_dir) / f"study_{regime}.ssp"), regime, regime, knowledge,
+                          comps, overrides, duration_s, periods, [], "study", [asdict(v) for v in views]))
+    return tasks
+
+
+def plan_separate(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_SEED,
+                  tuning: str = "paper", knowledge: str = "truth", estimators=None,
+                  plant_step_s: float | None = None, regimes=("dynamic", "nominal"), convergence: bool = True,
+                  determined_table: bool = True, consistent_table: bool = True) -> list[Task]:
+    """The same results as :func:`plan`, each from its own run of the standard system (eight runs
+    by default: the study before the study system; ``lctsim run`` uses one of them)."""
     estimators = list(estimators or ESTIMATORS)
     filters = [f for f in FILTERS if f in estimators]
     periods = {"plant": plant_step_s} if plant_step_s else {}
@@ -72,9 +159,7 @@ def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_S
     for kn in knowledges:
         for regime in regimes:
             name = regime if kn == knowledge and kn == "truth" else f"{regime}_{kn}"
-            figs = []
-            if kn == knowledge:
-                figs = [f"fig{7 if regime == 'dynamic' else 8}", f"fig{12 if regime == 'dynamic' else 11}"]
+            figs = _figures(regime) if kn == knowledge else []
             tasks.append(Task(name, str(Path(ssp_dir) / f"{regime}.ssp"), regime, regime, kn,
                               ["plant", *estimators], overrides(kn), duration_s, periods, figs))
     if consistent_table and tuning == "paper" and filters:
@@ -92,14 +177,44 @@ def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_S
     return tasks
 
 
-def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> dict:
-    """Run one task in this process; write its files and figures; return its summary."""
+def _view_columns(columns: list[str], view: View, identity: bool) -> tuple[list[str], list[int]]:
+    """The view's column names (its components under their estimator names) and their indices."""
+    if identity:
+        return list(columns), list(range(len(columns)))
+    names, idx = [], []
+    where = {c: j for j, c in enumerate(columns)}
+    for j, c in enumerate(columns):
+        comp, _, var = c.partition(".")
+        base, bracket, index = var.partition("[")
+        if comp == "plant" and base in view.feeds:
+            names.append(c)
+            idx.append(where[f"plant.{view.feeds[base]}{bracket}{index}"])
+            continue
+        if not var or comp == "plant":
+            names.append(c)
+        elif comp in view.components:
+            names.append(f"{view.components[comp]}.{var}")
+        else:
+            continue
+        idx.append(j)
+    return names, idx
+
+
+def _rename(d: dict, view: View) -> dict:
+    return {view.components[k]: v for k, v in d.items() if k in view.components}
+
+
+def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> dict[str, dict]:
+    """Run one task in this process; write the files and figures of each of its views; return
+    their summaries by view name."""
     from orchestrator import metrics, plots, recorder
     from orchestrator.master import CosimError, RunConfig, run
 
     task = Task(**task)
     out = Path(out_dir)
     last = [0.0]
+    views = task.result_views()
+    identity = not task.views
 
     def progress(t):
         if progress_queue is not None and t - last[0] >= 5.0:
@@ -109,51 +224,68 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> 
     cfg = RunConfig(Path(task.ssp), scenario=task.scenario, stop_time_s=task.stop_time_s,
                     components=task.components, overrides=task.overrides, periods_s=task.periods_s,
                     progress=progress)
-    summary = {"task": asdict(task), "status": "ok"}
     wall0 = time.perf_counter()
     try:
         rec = run(cfg)
     except (CosimError, ValueError, OSError) as err:
         rec = getattr(err, "recording", None)
-        summary.update(status="failed", error=f"{type(err).__name__}: {err}" if not isinstance(err, CosimError)
-                       else str(err))
+        summary = {"task": asdict(task), "status": "failed",
+                   "error": f"{type(err).__name__}: {err}" if not isinstance(err, CosimError) else str(err)}
         if rec is not None:
             summary["meta"] = rec.meta
             recorder.write_run(out / "runs", task.name, rec.columns, rec.rows, summary, rec.timing,
                                rec.meta.get("record_period_s"))
-        return summary
+        return {v.name: dict(summary) for v in views}
     finally:
         if progress_queue is not None:
             progress_queue.put((task.name, task.stop_time_s - last[0]))
-    data = recorder.RunData(rec.columns, rec.rows)
-    est = [c for c in task.components if c != "plant"]
-    summary["meta"] = rec.meta
-    if task.kind == "table4":
-        summary["table4"] = metrics.table4(data, est, window_s)
-    else:
-        summary["table3"] = metrics.table3(data, [c for c in est if data.has(f"{c}.dp_norm")], window_s)
-    summary["window_s"] = window_s
-    timing = dict(rec.timing)
-    timing["wall_per_step_us"] = metrics.wall_time_per_step(rec.timing, task.components)
-    paths = recorder.write_run(out / "runs", task.name, rec.columns, rec.rows, summary, timing,
-                               rec.meta.get("record_period_s"))
-    figs = {}
-    for f in task.figures:
-        num = int(f[3:])
-        if num in (7, 8):
-            figs[f] = str(plots.fig_plant(data, task.regime, out / "figures" / f"{f}.png", num))
-        elif num in (11, 12):
-            figs[f] = str(plots.fig_theta(data, task.regime, out / "figures" / f"{f}.png", num, est))
-    summary["figures"] = figs
-    summary["files"] = {k: str(v) for k, v in paths.items()}
-    summary["timing"] = timing
-    summary["task_wall_s"] = time.perf_counter() - wall0
-    return summary
+    results = {}
+    for view in views:
+        columns, idx = _view_columns(rec.columns, view, identity)
+        rows = rec.rows if identity else rec.rows[:, idx]
+        data = recorder.RunData(columns, rows)
+        est = list(view.components.values())
+        summary = {"task": asdict(task), "status": "ok"}
+        if not identity:
+            summary["view"] = asdict(view)
+        meta = dict(rec.meta)
+        if not identity:
+            for key in ("parameter_sets", "parameters", "model_identifiers", "periods_s"):
+                if key in meta:
+                    meta[key] = {"plant": meta[key]["plant"], **_rename(meta[key], view)}
+        summary["meta"] = meta
+        if view.kind == "table4":
+            summary["table4"] = metrics.table4(data, est, window_s)
+        else:
+            summary["table3"] = metrics.table3(data, [c for c in est if data.has(f"{c}.dp_norm")], window_s)
+        summary["window_s"] = window_s
+        timing = dict(rec.timing)
+        if not identity:
+            timing["run"] = task.name
+            timing["components"] = {"plant": timing["components"]["plant"],
+                                    **_rename(timing["components"], view)}
+        timing["wall_per_step_us"] = metrics.wall_time_per_step(timing, est)
+        paths = recorder.write_run(out / "runs", view.name, columns, rows, summary, timing,
+                                   rec.meta.get("record_period_s"))
+        figs = {}
+        for f in view.figures:
+            num = int(f[3:])
+            if num in (7, 8):
+                figs[f] = str(plots.fig_plant(data, task.regime, out / "figures" / f"{f}.png", num))
+            elif num in (11, 12):
+                figs[f] = str(plots.fig_theta(data, task.regime, out / "figures" / f"{f}.png", num, est))
+        summary["figures"] = figs
+        summary["files"] = {k: str(v) for k, v in paths.items()}
+        summary["timing"] = timing
+        summary["task_wall_s"] = time.perf_counter() - wall0
+        results[view.name] = summary
+    return results
 
 
 def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: int | None = None,
               show_progress: bool = True) -> dict[str, dict]:
-    """Run every task (in ``jobs`` processes), then the figures that combine runs."""
+    """Run every task (in ``jobs`` processes), then the figures that combine runs; return the
+    summaries by result (view) name."""
     import multiprocessing as mp
 
     from tqdm import tqdm
@@ -183,8 +315,7 @@ def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: i
             while pending:
                 done = {f for f in pending if f.done()}
                 for f in done:
-                    t = futs[f]
-                    results[t.name] = f.result()
+                    results.update(f.result())
                     pending.discard(f)
                 try:
                     while True:
@@ -193,7 +324,8 @@ def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: i
                 except queue_mod.Empty:
                     pass
             for f in as_completed(futs):
-                results.setdefault(futs[f].name, f.result())
+                for name, r in f.result().items():
+                    results.setdefault(name, r)
         bar.close()
     _combined_figures(results, out_dir)
     return results
