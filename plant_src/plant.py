@@ -47,8 +47,22 @@ OUTPUTS = {
         "total torque M of Eq. 14 (I dw/dt + w x Iw = M), wheels included, B frame",
     ),
     "eps_adcs": (K.O_EPS, 3, "rad", "ADCS pointing error [alpha_x, alpha_y, alpha_z] of Eq. 16, B frame"),
-    "q_det": (K.O_QDET, 4, "-", "ADCS determined attitude q_BN (Wahba SVD), held"),
-    "omega_det": (K.O_WDET, 3, "rad/s", "ADCS determined rate (ADCS gyro), held, B frame"),
+    # the ADCS's own determination, whatever adcs_knowledge: what q_adcs/omega_adcs carry with
+    # adcs_knowledge = 1 (the study feeds it to its estimators fed with a determined attitude)
+    "q_det": (
+        K.O_QDET,
+        4,
+        "-",
+        "ADCS determined attitude q_BN (Wahba SVD), scalar-last, held between 1 Hz updates, "
+        "whatever adcs_knowledge (= q_adcs when adcs_knowledge = 1)",
+    ),
+    "omega_det": (
+        K.O_WDET,
+        3,
+        "rad/s",
+        "ADCS determined body rate (ADCS gyro), B frame, held between 1 Hz updates, "
+        "whatever adcs_knowledge (= omega_adcs when adcs_knowledge = 1)",
+    ),
     "h_wheel": (K.O_HW, 4, "N.m.s", "reaction wheel axial angular momentum, per wheel"),
     "tau_wheel": (
         K.O_TAUW,
