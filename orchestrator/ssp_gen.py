@@ -29,6 +29,21 @@ section and Table 2: both [0, 0, 0, 1]); ``regime``/``tuning``/``reset`` exist o
 estimators; ``omega0``, ``control_mode``, ``seed`` and ``adcs_knowledge`` only in the plant.
 :func:`check_bindings` tests this against the real model descriptions.
 
+The study system (``StudySystem.ssd``, packed as ``SystemStructure.ssd`` of
+``fmus/study_<regime>.ssp``; :func:`study_components`): the same plant (with the extra connectors
+``q_det``, ``omega_det``, its determined attitude and rate) and every estimator instance the
+paper's study needs, so that one run per regime gives every table (``orchestrator.study``). Its
+parameter sets follow the same rule, chosen by name among each component's bindings, the first
+by default; the names are the regimes (``dynamic``, ``nominal``). The plant and the instances
+without values of their own (the truth-fed estimators, the non-filters fed with the
+determination) bind the shared ``<regime>.ssv``; every other instance binds, per regime, its own
+inline ``ssv:ParameterSet`` of the same name: the estimator values of the regime's set and
+``q0``, with its own values on top (``sigma_reset_att`` = 0.1 deg for ``usque_determined`` and
+``usquesd_determined``, ``reset`` = false for ``*_noreset``, ``tuning`` = 1 for ``*_consistent``).
+Inline sets hold only variables of their component (:func:`check_study_bindings`). Both fmpy
+(``read_ssd``) and libcosim read inline ``ParameterValues``. ``SystemStructure.ssd``, its ``.ssv``
+files and their archives are unchanged by the study system.
+
 Run ``python -m orchestrator.ssp_gen`` to rewrite the checked-in files;
 ``tests/cosim/test_ssp.py`` checks that they equal what :func:`write_all` writes.
 """
@@ -477,6 +492,30 @@ def check_bindings(model_descriptions: dict[str, object]) -> list[str]:
             wrong = [h for h in have if h not in intended]
             if wrong:
                 problems.append(f"{sc.name}.ssv: {name} would also be applied to {', '.join(wrong)}")
+    return problems
+
+
+def check_study_bindings(model_descriptions: dict[str, object]) -> list[str]:
+    """Problems of the study system's own parameter sets against the FMUs' model descriptions
+    (by model identifier): every name of a component's own set must be a variable of its FMU, and
+    every component's own values must differ from the shared set (else it would bind that)."""
+    problems = []
+    for c in study_components():
+        for regime in STUDY_REGIMES:
+            ps = study_parameter_set(c, regime)
+            if ps is None:
+                continue
+            names = model_descriptions.get(c.model_identifier)
+            if names is None:
+                problems.append(f"{c.name}: no model description of {c.model_identifier}")
+                continue
+            for name, _, _ in parameter_values(ps):
+                if name not in names:
+                    problems.append(f"{STUDY_SSD} {c.name} ({regime}): {name} is not a variable of "
+                                    f"{c.model_identifier}")
+            shared = scenarios()[regime].estimators
+            if all(shared.get(k) == v for k, v in c.own_parameters):
+                problems.append(f"{c.name} ({regime}): its own values equal the shared set's")
     return problems
 
 

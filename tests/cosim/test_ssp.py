@@ -9,12 +9,16 @@ from lxml import etree
 
 from orchestrator import ssp_gen
 
-FILES = sorted(ssp_gen.generate())
+FILES = sorted(ssp_gen.checked_in_files())
+
+
+def test_every_file_of_ssp_is_generated():
+    assert sorted(p.name for p in ssp_gen.SSP_DIR.iterdir()) == FILES
 
 
 @pytest.mark.parametrize("name", FILES)
 def test_checked_in_file_equals_generated(name):
-    generated = ssp_gen.generate()[name]
+    generated = ssp_gen.checked_in_files()[name]
     checked_in = (ssp_gen.SSP_DIR / name).read_bytes()
     assert checked_in == generated, f"ssp/{name} is stale: run `python -m orchestrator.ssp_gen`"
 
@@ -118,3 +122,123 @@ def test_regime_parameter_sets_carry_the_plant_scenarios():
             else:
                 assert float(values[name]) == value, (regime, name)
         assert "k_rate_damp" not in values  # the plant's default detumbling gain
+
+
+# -- the study system -----------------------------------------------------------------------------
+def _study_root():
+    return etree.parse(str(ssp_gen.SSP_DIR / ssp_gen.STUDY_SSD)).getroot()
+
+
+def _inline_values(comp, regime):
+    ps = comp.find(f"ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/ssv:ParameterSet[@name='{regime}']",
+                   ssp_gen.NS)
+    if ps is None:
+        return None
+    return {p.get("name"): p[0].get("value") for p in ps.iterfind(".//ssv:Parameter", ssp_gen.NS)}
+
+
+def test_study_system_components_and_step_size_hints():
+    root = _study_root()
+    comps = {c.get("name"): c for c in root.iterfind(".//ssd:Component", ssp_gen.NS)}
+    est = list(ssp_gen.ESTIMATORS)
+    expected = ["plant", *est, *(f"{e}_determined" for e in est), "usque_noreset", "usquesd_noreset",
+                "usque_consistent", "usquesd_consistent"]
+    assert list(comps) == expected
+    for name, c in comps.items():
+        hint = c.find("ssd:Annotations/ssc:Annotation/osp:StepSizeHint", ssp_gen.NS)
+        assert hint is not None and float(hint.get("value")) == 0.005, name
+        base = name.split("_")[0]
+        assert c.get("source") == next(x.source for x in ssp_gen.components() if x.name == base), name
+
+
+def test_study_system_connections():
+    root = _study_root()
+    conns = {(c.get("endElement"), c.get("endConnector")): (c.get("startElement"), c.get("startConnector"))
+             for c in root.iterfind(".//ssd:Connection", ssp_gen.NS)}
+    n_inputs = 0
+    for comp in root.iterfind(".//ssd:Component", ssp_gen.NS):
+        name = comp.get("name")
+        for con in comp.iterfind("ssd:Connectors/ssd:Connector[@kind='input']", ssp_gen.NS):
+            n_inputs += 1
+            inp = con.get("name")
+            expect = inp
+            if name.endswith("_determined"):  # the ADCS's own determination instead of q_adcs/omega_adcs
+                expect = inp.replace("q_adcs", "q_det").replace("omega_adcs", "omega_det")
+            assert conns[(name, inp)] == ("plant", expect), (name, inp)
+    # 14 estimator instances of 17 inputs, plus torque[1..3] for the 4 USQUESD instances
+    assert n_inputs == 14 * 17 + 4 * 3 == len(conns)
+    plant_out = {c.get("name") for c in root.iterfind(".//ssd:Component[@name='plant']/ssd:Connectors/"
+                                                      "ssd:Connector[@kind='output']", ssp_gen.NS)}
+    assert {f"q_det[{i}]" for i in range(1, 5)} | {f"omega_det[{i}]" for i in range(1, 4)} <= plant_out
+
+
+def test_study_system_parameter_sets():
+    import math
+
+    root = _study_root()
+    comps = {c.get("name"): c for c in root.iterfind(".//ssd:Component", ssp_gen.NS)}
+    for name, c in comps.items():
+        binds = c.findall("ssd:ParameterBindings/ssd:ParameterBinding", ssp_gen.NS)
+        assert len(binds) == 2, name
+        own = {r: _inline_values(c, r) for r in ("dynamic", "nominal")}
+        if name in ("plant", *ssp_gen.ESTIMATORS) or name in ("discretization_determined", "extrapolation_determined",
+                                                              "propagation_determined"):
+            # the shared regime sets, the default (dynamic) first
+            assert [b.get("source") for b in binds] == ["dynamic.ssv", "nominal.ssv"], name
+            assert own == {"dynamic": None, "nominal": None}
+            continue
+        # inline sets named as the regimes, dynamic first
+        names = [b.find("ssd:ParameterValues/ssv:ParameterSet", ssp_gen.NS).get("name") for b in binds]
+        assert names == ["dynamic", "nominal"], name
+        for k, regime in enumerate(("dynamic", "nominal")):
+            v = own[regime]
+            assert v["regime"] == str(k) and [float(v[f"q0[{i}]"]) for i in (1, 2, 3, 4)] == [0, 0, 0, 1]
+            variant = name.split("_", 1)[1]
+            if variant == "determined":
+                assert float(v["sigma_reset_att"]) == pytest.approx(math.radians(0.1), rel=1e-15)
+                assert v["reset"] == "true" and v["tuning"] == "0"
+            elif variant == "noreset":
+                assert v["reset"] == "false" and v["tuning"] == "0" and "sigma_reset_att" not in v
+            else:
+                assert variant == "consistent" and v["tuning"] == "1" and v["reset"] == "true"
+
+
+def test_study_system_inline_sets_name_only_variables_of_their_fmu(full_system):
+    from fmpy import read_model_description
+
+    mds = {mi: {v.name for v in read_model_description(str(p)).modelVariables} for mi, p in full_system.fmus.items()}
+    assert ssp_gen.check_study_bindings(mds) == []
+    # a name that does not resolve is reported
+    broken = {mi: names - {"sigma_reset_att"} if mi == "EstimatorUsque" else names for mi, names in mds.items()}
+    assert any("sigma_reset_att" in p for p in ssp_gen.check_study_bindings(broken))
+
+
+def test_study_archive(full_system, tmp_path):
+    from fmpy.ssp.ssd import read_ssd
+
+    from orchestrator import ssp_pack
+
+    ssp = ssp_pack.pack(tmp_path / "study_nominal.ssp", "nominal", fmu_paths=full_system.fmus, study=True)
+    with zipfile.ZipFile(ssp) as zf:
+        names = set(zf.namelist())
+        ssd = etree.fromstring(zf.read("SystemStructure.ssd"))
+    assert names == {"SystemStructure.ssd", "dynamic.ssv", "nominal.ssv",
+                     *(c.source for c in ssp_gen.components())}
+    assert ssd.get("name") == "cubesat_lct_study"
+    # the archive's regime is every component's first (default) set
+    for comp in ssd.iterfind(".//ssd:Component", ssp_gen.NS):
+        first = comp.find("ssd:ParameterBindings/ssd:ParameterBinding", ssp_gen.NS)
+        ps = first.find("ssd:ParameterValues/ssv:ParameterSet", ssp_gen.NS)
+        assert (first.get("source") if ps is None else ps.get("name")) in ("nominal.ssv", "nominal")
+    # fmpy reads (and schema-checks) it, inline sets included
+    system = read_ssd(str(ssp), validate=True).system
+    usque_nr = next(e for e in system.elements if e.name == "usque_noreset")
+    sets = [ps for b in usque_nr.parameterBindings for ps in b.parameterValues]
+    assert [ps.name for ps in sets] == ["nominal", "dynamic"]
+    assert {p.name: p.value for p in sets[0].parameters}["reset"] in ("false", False)
+
+
+def test_standard_archives_do_not_carry_the_study_system(system):
+    with zipfile.ZipFile(system.ssp("dynamic")) as zf:
+        assert ssp_gen.STUDY_SSD not in zf.namelist()
+        assert etree.fromstring(zf.read("SystemStructure.ssd")).get("name") == "cubesat_lct"
