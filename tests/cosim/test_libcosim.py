@@ -69,3 +69,30 @@ def test_libcosim_gives_the_orchestrators_estimator_outputs(system, tmp_path, pl
         assert diff <= 1e-9, f"{comp}: max difference {diff:.3g}"
     # a real check: the outputs move
     assert np.ptp(ours.col("plant.q_true[1]")) > 1e-3
+
+
+def test_libcosim_runs_the_study_system_with_its_inline_parameter_sets(full_system, tmp_path):
+    """The study system (16 components, inline parameter sets per component, the _determined
+    instances fed from q_det): libcosim applies each component's first set as the orchestrator does."""
+    from orchestrator import ssp_pack
+
+    duration_s = 5.0
+    ssp = ssp_pack.pack(tmp_path / "study.ssp", "nominal", fmu_paths=full_system.fmus, study=True,
+                        stop_time_s=duration_s)
+    ours = run(RunConfig(ssp))
+    assert ours.meta["parameter_sets"]["usque_noreset"] == "nominal"
+    assert ours.meta["parameters"]["usque_noreset"]["reset"] is False
+    assert ours.meta["parameters"]["usquesd_consistent"]["tuning"] == 1
+    assert ours.meta["parameters"]["usque_determined"]["sigma_reset_att"] == pytest.approx(np.radians(0.1))
+    comps = ["usque", "usque_determined", "usque_noreset", "usquesd_consistent", "propagation_determined"]
+    names = {c: [f"q_hat[{i}]" for i in range(1, 5)] for c in comps}
+    names["usque_noreset"].append("dp_norm")
+    names["plant"] = [f"q_true[{i}]" for i in range(1, 5)] + [f"q_det[{i}]" for i in range(1, 5)]
+    theirs = _libcosim_run(ssp, tmp_path / "unpacked", names, duration_s)
+    for comp, cols in names.items():
+        mine = np.column_stack([ours.col(f"{comp}.{c}") for c in cols])[1:]
+        diff = np.max(np.abs(mine - theirs[comp]))
+        assert diff <= 1e-9, f"{comp}: max difference {diff:.3g}"
+    # the instances differ from each other: their parameters and inputs reached them
+    for c in comps[1:]:
+        assert np.max(np.abs(ours.block(f"{c}.q_hat", 4) - ours.block("usque.q_hat", 4))) > 1e-7, c
