@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import io
 import json
-import zipfile
+import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -48,18 +49,60 @@ def write_json(path: Path, obj) -> Path:
     return path
 
 
-def write_npz(path: Path, columns: list[str], rows: np.ndarray, level: int = 1) -> Path:
-    """A ``numpy.load``-able archive, reproducible byte for byte (fixed member timestamps)."""
+def _npy_member(column: np.ndarray, level: int) -> tuple[int, int, bytes]:
+    """One column as a ``.npy`` member: (CRC-32, size, raw deflate data)."""
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.ascontiguousarray(column), allow_pickle=False)
+    raw = buf.getvalue()
+    co = zlib.compressobj(level, zlib.DEFLATED, -15)
+    return zlib.crc32(raw), len(raw), co.compress(raw) + co.flush()
+
+
+def _write_zip(path: Path, members: list[tuple[str, int, int, bytes]]) -> None:
+    """A deflated zip archive of ``(name, crc, size, deflate data)`` members, every timestamp at
+    1980-01-01 00:00 (what ``zipfile`` writes for ``_EPOCH``), no zip64 (members < 4 GiB)."""
+    dos_time, dos_date = 0, (1 << 5) | 1
+    with open(path, "wb") as f:
+        central = []
+        for name, crc, size, data in members:
+            if size >= 0xFFFFFFFF or len(data) >= 0xFFFFFFFF:
+                raise ValueError(f"{name}: member too large for a zip without zip64")
+            bname = name.encode()
+            offset = f.tell()
+            f.write(struct.pack("<IHHHHHIIIHH", 0x04034B50, 20, 0, 8, dos_time, dos_date, crc, len(data), size,
+                                len(bname), 0))
+            f.write(bname)
+            f.write(data)
+            central.append(struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, (3 << 8) | 20, 20, 0, 8, dos_time,
+                                       dos_date, crc, len(data), size, len(bname), 0, 0, 0, 0, 0o644 << 16, offset)
+                           + bname)
+        cd_offset = f.tell()
+        for c in central:
+            f.write(c)
+        f.write(struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, len(members), len(members), f.tell() - cd_offset,
+                            cd_offset, 0))
+
+
+def write_npz(path: Path, columns: list[str], rows: np.ndarray, level: int = 1, keys=None,
+              cache: dict | None = None) -> Path:
+    """A ``numpy.load``-able archive, reproducible byte for byte (fixed member timestamps).
+
+    ``keys``/``cache``: several archives of the same rows (a run's views) compress each column
+    once: ``keys[j]`` names column ``j``'s data (e.g. its index in the run), and ``cache`` keeps
+    the compressed members by key between calls (the member name may differ).
+    """
     path = Path(path)
     tmp = path.with_suffix(".npz.tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
-        for j, name in enumerate(columns):
-            buf = io.BytesIO()
-            np.lib.format.write_array(buf, np.ascontiguousarray(rows[:, j]), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=_EPOCH)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, buf.getvalue(), compresslevel=level)
+    members = []
+    for j, name in enumerate(columns):
+        key = None if keys is None or cache is None else (keys[j], len(rows), level)
+        m = cache.get(key) if key is not None else None
+        if m is None:
+            m = _npy_member(rows[:, j], level)
+            if key is not None:
+                cache[key] = m
+        members.append((f"{name}.npy", *m))
+    _write_zip(tmp, members)
     tmp.replace(path)
     return path
 
@@ -76,15 +119,16 @@ def write_csv(path: Path, columns: list[str], rows: np.ndarray, stride: int = 1)
 
 def write_run(out_dir: Path, name: str, columns: list[str], rows: np.ndarray, summary: dict,
               timing: dict | None = None, record_period_s: float | None = None,
-              csv_period_s: float = 0.05) -> dict[str, Path]:
-    """Write the four files of one run; return their paths by kind."""
+              csv_period_s: float = 0.05, keys=None, cache: dict | None = None) -> dict[str, Path]:
+    """Write the four files of one run; return their paths by kind (``keys``, ``cache``: see
+    :func:`write_npz`)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     stride = 1
     if record_period_s:
         stride = max(1, round(csv_period_s / record_period_s))
     paths = {
-        "npz": write_npz(out_dir / f"{name}.npz", columns, rows),
+        "npz": write_npz(out_dir / f"{name}.npz", columns, rows, keys=keys, cache=cache),
         "csv": write_csv(out_dir / f"{name}.csv", columns, rows, stride),
     }
     summary = dict(summary)

@@ -240,6 +240,7 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> 
         if progress_queue is not None:
             progress_queue.put((task.name, task.stop_time_s - last[0]))
     results = {}
+    npz_cache: dict = {}  # the views share most columns (the plant's): each is compressed once
     for view in views:
         columns, idx = _view_columns(rec.columns, view, identity)
         rows = rec.rows if identity else rec.rows[:, idx]
@@ -266,7 +267,7 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> 
                                     **_rename(timing["components"], view)}
         timing["wall_per_step_us"] = metrics.wall_time_per_step(timing, est)
         paths = recorder.write_run(out / "runs", view.name, columns, rows, summary, timing,
-                                   rec.meta.get("record_period_s"))
+                                   rec.meta.get("record_period_s"), keys=idx, cache=npz_cache)
         figs = {}
         for f in view.figures:
             num = int(f[3:])
