@@ -125,7 +125,7 @@ def run_study(args) -> int:
         "scenarios": "`ssp/dynamic.ssv` (ω0 = [0.22, 0.24, 0.24] rad/s, detumbling by B-dot plus the plant's "
                      "wheel rate damping, |ω| < 0.01 rad/s after ~560 s as in the paper's Figure 7), "
                      "`ssp/nominal.ssv` "
-                     "(ω0 = [0.01, 0.01, 0.01] rad/s, Eq. 4 pointing), q0 = [0, 0, 0, 1]; convergence runs with "
+                     "(ω0 = [0.01, 0.01, 0.01] rad/s, Eq. 4 pointing), q0 = [0, 0, 0, 1]; convergence results with "
                      "`reset = false`",
         "wall time of the study": f"{time.perf_counter() - t0:.1f} s",
     }
