@@ -141,6 +141,7 @@ def table3_md(results: dict) -> tuple[str, list[str]]:
 def wall_md(results: dict) -> str:
     lines = ["| Component | regime | doStep [µs/step] | doStep + get/set [µs/step] | paper (MATLAB) [µs/step] |",
              "| --- | --- | --- | --- | --- |"]
+    runs = []
     for regime in REGIMES:
         r = results.get(regime)
         if not r or "timing" not in r:
@@ -149,6 +150,14 @@ def wall_md(results: dict) -> str:
             p = PAPER_WALL_US.get(name)
             paper = f"{p:.0f}" if p else "–"
             lines.append(f"| {name} | {regime} | {w['do_step_us']:.1f} | {w['total_us']:.1f} | {paper} |")
+        t = r["timing"]
+        if "run_wall_per_step_us" in t:  # a study-system run: all its instances
+            total = sum(w["total_us"] for w in t["run_wall_per_step_us"].values())
+            runs.append(f"`{t['run']}`: {len(t['run_wall_per_step_us'])} components, {total:.0f} µs per 5 ms step "
+                        f"in all, real-time factor {t['real_time_factor']:.1f}")
+    if runs:
+        lines += ["", "Whole runs (every instance; each one's figures in `runs/<result>.timing.json`): "
+                  + "; ".join(runs) + "."]
     return "\n".join(lines)
 
 

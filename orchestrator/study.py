@@ -263,6 +263,7 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> 
         timing = dict(rec.timing)
         if not identity:
             timing["run"] = task.name
+            timing["run_wall_per_step_us"] = metrics.wall_time_per_step(rec.timing, task.components)
             timing["components"] = {"plant": timing["components"]["plant"],
                                     **_rename(timing["components"], view)}
         timing["wall_per_step_us"] = metrics.wall_time_per_step(timing, est)
