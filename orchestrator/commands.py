@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -53,6 +54,9 @@ def _prepare(args) -> Path:
 def configure_run(p):
     p.add_argument("--scenario", choices=list(ssp_gen.SCENARIO_ORDER), default="dynamic",
                    help="parameter set of ssp/ (default dynamic)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes stepping the FMUs: the plant and the first estimators in one, the other "
+                        "estimators in the rest; same results (default: 2 if the machine has 2 cores or more)")
     _common(p, "results/run")
 
 
@@ -66,6 +70,11 @@ def run_run(args) -> int:
                                 convergence=args.scenario.startswith("convergence"), determined_table=False,
                                 consistent_table=False)
     tasks = [t for t in tasks if t.scenario == args.scenario]
+    workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
+    if workers < 1:
+        raise SystemExit(f"error: --workers must be at least 1, got {workers}")
+    for t in tasks:
+        t.workers = workers
     res = study.run_study(tasks, args.out, args.window, jobs=1)
     r = res[tasks[0].name]
     if r["status"] != "ok":

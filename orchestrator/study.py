@@ -79,6 +79,8 @@ class Task:
     figures: list[str] = field(default_factory=list)
     kind: str = "table4"   # or "convergence", or "study" (then ``views``)
     views: list[dict] = field(default_factory=list)
+    workers: int = 1
+    """Processes stepping this run's components (``orchestrator.master.RunConfig.workers``)."""
 
     def result_views(self) -> list[View]:
         """What the run yields: its views, or the run itself under its own name."""
@@ -223,7 +225,7 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> 
 
     cfg = RunConfig(Path(task.ssp), scenario=task.scenario, stop_time_s=task.stop_time_s,
                     components=task.components, overrides=task.overrides, periods_s=task.periods_s,
-                    progress=progress)
+                    progress=progress, workers=task.workers)
     wall0 = time.perf_counter()
     try:
         rec = run(cfg)
