@@ -13,7 +13,69 @@ corrects with the measurements of ``t``, then propagates to ``t + h``; afterward
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from lct_common.jit import njit
+
+# -- the FMU fast path -----------------------------------------------------------------------------------
+# An FMU adapter (lct_common.fmu_adapter.EstimatorSlave) keeps all Real variables in one value array
+# ``r``. A core with a compiled step offers ``fmu_kernel() -> (kernel, state)``; the adapter then makes
+# a whole step with one call ``kernel(r, state, lay, adcs_count, h, tol)``: check the inputs, step,
+# write the outputs into ``r``. ``lay`` (int64) says where the variables are in ``r``:
+L_GYRO, L_MAGN, L_BREF, L_QADCS, L_WADCS, L_TORQUE, L_QHAT, L_WHAT, L_DIAG, L_NDIAG, L_NRUNS = range(11)
+"""Slots of ``lay``: first index in ``r`` of omega_gyro, b_magn, b_ref, q_adcs, omega_adcs, torque (-1:
+none), q_hat, omega_hat, the diagnostics (-1: none), their number, then the number of runs of inputs to
+check for finiteness followed by the runs (start, stop), then the number of unit-quaternion inputs
+followed by their first indices."""
+FMU_BAD_INPUT = -1
+"""Status of a compiled FMU step that refused the inputs or the step size (and changed nothing)."""
+FMU_REPAIRED = 1
+"""Status of a compiled FMU step that made a step and wants the covariance repairs logged."""
+
+
+def fmu_layout(idx: dict, runs, quats) -> np.ndarray:
+    """``lay`` from ``idx`` (keys ``gyro, magn, bref, qadcs, wadcs, torque, qhat, what, diag, ndiag``)
+    and the check plan: ``runs`` (start, stop) pairs and ``quats`` first indices."""
+    head = [idx[k] for k in ("gyro", "magn", "bref", "qadcs", "wadcs", "torque", "qhat", "what", "diag", "ndiag")]
+    runs = [int(v) for pair in runs for v in pair]
+    return np.array(head + [len(runs) // 2] + runs + [len(quats)] + [int(q) for q in quats], dtype=np.int64)
+
+
+@njit
+def fmu_inputs_ok(r, lay, h, tol):
+    """The per-step check of an FMU step: ``h`` positive and finite, every input of the runs finite,
+    every quaternion input of unit norm within ``tol``. Only says yes or no; on no, the adapter's
+    slow path names the variable."""
+    if not (h > 0.0) or not math.isfinite(h):
+        return False
+    n_runs = lay[L_NRUNS]
+    for k in range(n_runs):
+        for i in range(lay[L_NRUNS + 1 + 2 * k], lay[L_NRUNS + 2 + 2 * k]):
+            if not math.isfinite(r[i]):
+                return False
+    o = L_NRUNS + 1 + 2 * n_runs
+    for k in range(lay[o]):
+        j = lay[o + 1 + k]
+        nq = math.sqrt(r[j] * r[j] + r[j + 1] * r[j + 1] + r[j + 2] * r[j + 2] + r[j + 3] * r[j + 3])
+        if not abs(nq - 1.0) <= tol:
+            return False
+    return True
+
+
+@njit
+def fmu_write_outputs(r, lay, q_hat, omega_hat, diag):
+    """``q_hat``, ``omega_hat`` and the first ``lay[L_NDIAG]`` values of ``diag`` into ``r``."""
+    o = lay[L_QHAT]
+    for i in range(4):
+        r[o + i] = q_hat[i]
+    o = lay[L_WHAT]
+    for i in range(3):
+        r[o + i] = omega_hat[i]
+    o = lay[L_DIAG]
+    for i in range(lay[L_NDIAG]):
+        r[o + i] = diag[i]
 
 
 class EstimatorCore:
@@ -48,6 +110,11 @@ class EstimatorCore:
             if self.reset:
                 self.on_update(q_adcs, omega_adcs)
         self.advance(h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B)
+
+    def fmu_kernel(self):
+        """``(kernel, state)`` of a compiled FMU step (see ``fmu_layout``), or None: the adapter then
+        calls :meth:`step` with views of its value array."""
+        return None
 
     def on_first(self, q_adcs, omega_adcs, have_update: bool):
         """First step: with ``reset`` and an ADCS update available, start from it; else from q0."""

@@ -1,7 +1,10 @@
 """Small numba kernels the two unscented filters share: Cholesky factor, repair, symmetrisation.
 
 Written for the 6x6 and 3x3/6x6 matrices of USQUE and USQUESD and for preallocated arrays, so
-the filters' hot step makes no LAPACK call and few allocations.
+the filters' hot step makes no LAPACK call and no array allocation (only the rare covariance
+repair allocates). The filters keep their whole state and work space in one float64 buffer laid
+out by the offsets below (:func:`state_views`), so that one compiled call with a handful of
+arguments makes a step.
 """
 
 from __future__ import annotations
@@ -10,7 +13,13 @@ import math
 
 import numpy as np
 
-from lct_common.attitude import attitude_matrix, dp_to_dq, dq_to_dp, quat_from_rotvec, quat_inv, quat_mult
+from lct_common.attitude import (
+    dp_mult_into,
+    error_dp_into,
+    normalize_into,
+    rotate_into,  # noqa: F401 - re-exported: the filters' rotation, A(q) v
+    rotvec_step_into,
+)
 from lct_common.jit import njit
 
 N = 6
@@ -20,6 +29,50 @@ LAMBDA = 1.0
 """Unscented scaling lambda of Crassidis & Markley 2003 (n + lambda = 7 for n = 6)."""
 A_GRP, F_GRP = 1.0, 4.0
 """Generalised Rodrigues parameters of the local error, paper Eq. 8: a = 1, f = 2 (a + 1)."""
+W_SIGMA = np.full(N_SIGMA, 0.5 / (N + LAMBDA))
+W_SIGMA[0] = LAMBDA / (N + LAMBDA)
+"""Sigma-point weights (the values of :func:`weights`), a compile-time constant in the kernels."""
+
+# -- the filters' state buffer: one float64 array, these slots (offset, size) --------------------------
+_SIZES = (("q_ref", 4), ("x", N), ("p", N * N), ("chi", N_SIGMA * N), ("qs", N_SIGMA * 4), ("s", 8),
+          ("l", N * N), ("tmp", N * N), ("q_hat", 4), ("omega_hat", 3), ("zs", N_SIGMA * 6), ("wk", 4 * 36 + 12),
+          ("z", 6), ("r_diag", 6), ("v3", 10 * 3), ("diag", 6), ("par", 16))
+SLOT = {}
+_o = 0
+for _name, _n in _SIZES:
+    SLOT[_name] = (_o, _n)
+    _o += _n
+ST_SIZE = _o
+"""Length of a filter's state buffer."""
+O_QREF, O_X, O_P, O_CHI, O_QS, O_S, O_L, O_TMP, O_QHAT, O_WHAT, O_ZS, O_WK, O_Z, O_RD, O_V3, O_DIAG, O_PAR = (
+    SLOT[name][0] for name, _ in _SIZES)
+# the scalar slots ``s``: have-sigma flag, dp_norm, repair and skipped-update counters, the ADCS-update
+# bookkeeping of estimator_src.base.EstimatorCore (started flag, last adcs_count, number of updates), and
+# the repair count at which the next warning is due
+S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED, S_STARTED, S_LAST_COUNT, S_N_UPDATES, S_LOG_AT = range(8)
+
+
+def state_views(st):
+    """Named numpy views of a state buffer ``st`` (the same slots :func:`kernel_views` gives a kernel)."""
+    v = {}
+    for name, (o, n) in SLOT.items():
+        v[name] = st[o:o + n]
+    for name, shape in (("p", (N, N)), ("chi", (N_SIGMA, N)), ("qs", (N_SIGMA, 4)), ("l", (N, N)),
+                        ("tmp", (N, N)), ("zs", (N_SIGMA, 6))):
+        v[name] = v[name].reshape(shape)
+    return v
+
+
+@njit
+def kernel_views(st):
+    """``(q_ref, x, p, chi, qs, s, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par)``: the
+    slots of the state buffer as views (no allocation)."""
+    return (st[O_QREF:O_QREF + 4], st[O_X:O_X + N], st[O_P:O_P + N * N].reshape((N, N)),
+            st[O_CHI:O_CHI + N_SIGMA * N].reshape((N_SIGMA, N)), st[O_QS:O_QS + N_SIGMA * 4].reshape((N_SIGMA, 4)),
+            st[O_S:O_S + 8], st[O_L:O_L + N * N].reshape((N, N)), st[O_TMP:O_TMP + N * N].reshape((N, N)),
+            st[O_QHAT:O_QHAT + 4], st[O_WHAT:O_WHAT + 3], st[O_ZS:O_ZS + N_SIGMA * 6].reshape((N_SIGMA, 6)),
+            st[O_WK:O_WK + 4 * 36 + 12], st[O_Z:O_Z + 6], st[O_RD:O_RD + 6], st[O_V3:O_V3 + 30],
+            st[O_DIAG:O_DIAG + 6], st[O_PAR:O_PAR + 16])
 
 
 @njit
@@ -103,9 +156,8 @@ def weights():
 
 @njit
 def unit(q):
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    for i in range(4):
-        q[i] /= n
+    """``q`` normalised in place (and returned)."""
+    normalize_into(q)
     return q
 
 
@@ -137,7 +189,7 @@ def draw_sigma(x, p, q_center, chi, qs, l_buf, tmp):
             chi[1 + i, j] = x[j] + l_buf[j, i]
             chi[1 + N + i, j] = x[j] - l_buf[j, i]
     for k in range(N_SIGMA):
-        qs[k] = quat_mult(dp_to_dq(chi[k, :3], A_GRP, F_GRP), q_center)
+        dp_mult_into(chi[k], A_GRP, F_GRP, q_center, qs[k])
     return rep
 
 
@@ -145,10 +197,9 @@ def draw_sigma(x, p, q_center, chi, qs, l_buf, tmp):
 def propagate_quat(q, w_b, h):
     """``Omega_bar(w_b) q`` for the rate ``w_b`` held over ``h``, as ``quat_from_rotvec(w_b h) (x) q``
     (the same exact step, Crassidis & Markley 2003 Eq. 29-30, without a 4x4 matrix product)."""
-    phi = np.empty(3)
-    for j in range(3):
-        phi[j] = w_b[j] * h
-    return unit(quat_mult(quat_from_rotvec(phi), q))
+    out = np.empty(4)
+    rotvec_step_into(w_b, h, q, out)
+    return out
 
 
 @njit
@@ -156,15 +207,32 @@ def measurement_update(chi, x, p, zs, z, r_diag, w):
     """Unscented update of ``(x, p)`` in place with the sigma-point measurements ``zs`` (13 x m),
     the measurement ``z`` (m) and a diagonal noise ``r_diag`` (m):
     ``K = Pxz Pzz^-1``, ``x += K (z - z_bar)``, ``P -= K Pzz K^T = K Pxz^T``.
-    Returns False (and changes nothing) if ``Pzz`` is not positive definite."""
+    Returns False (and changes nothing) if ``Pzz`` is not positive definite.
+    (Allocates its work space; the filters call :func:`measurement_update_ws`.)"""
     m = z.shape[0]
-    z_bar = np.zeros(m)
+    return measurement_update_ws(chi, x, p, zs, z, r_diag, w, np.empty(2 * m + 2 * m * m + 2 * N * m))
+
+
+@njit
+def measurement_update_ws(chi, x, p, zs, z, r_diag, w, wk):
+    """:func:`measurement_update` with its work space in ``wk`` (at least 2 m + 2 m^2 + 2 N m values)."""
+    m = z.shape[0]
+    z_bar = wk[0:m]
+    dz = wk[m:2 * m]
+    o = 2 * m
+    pzz = wk[o:o + m * m].reshape((m, m))
+    o += m * m
+    lzz = wk[o:o + m * m].reshape((m, m))
+    o += m * m
+    pxz = wk[o:o + N * m].reshape((N, m))
+    o += N * m
+    gain = wk[o:o + N * m].reshape((N, m))
+    z_bar[:] = 0.0
+    pzz[:, :] = 0.0
+    pxz[:, :] = 0.0
     for k in range(N_SIGMA):
         for i in range(m):
             z_bar[i] += w[k] * zs[k, i]
-    pzz = np.zeros((m, m))
-    pxz = np.zeros((N, m))
-    dz = np.empty(m)
     for k in range(N_SIGMA):
         for i in range(m):
             dz[i] = zs[k, i] - z_bar[i]
@@ -177,10 +245,8 @@ def measurement_update(chi, x, p, zs, z, r_diag, w):
         pzz[i, i] += r_diag[i]
         for j in range(i + 1, m):
             pzz[j, i] = pzz[i, j]
-    lzz = np.empty((m, m))
     if not chol_lower(pzz, lzz):
         return False
-    gain = np.empty((N, m))
     chol_solve_right(lzz, pxz, gain)
     for i in range(N):
         acc = 0.0
@@ -202,12 +268,12 @@ def measurement_update(chi, x, p, zs, z, r_diag, w):
 def to_local_errors(chi, qs):
     """``chi[k, :3] = dp`` of ``dq_k = qs[k] (x) qs[0]^-1`` (Eq. 8, sign of ``dq`` flipped when
     ``dq4 < 0``): the propagated sigma points as local errors about the propagated centre."""
-    q0_inv = quat_inv(qs[0])
     chi[0, 0] = 0.0
     chi[0, 1] = 0.0
     chi[0, 2] = 0.0
+    q_0 = qs[0]
     for k in range(1, N_SIGMA):
-        chi[k, :3] = dq_to_dp(quat_mult(qs[k], q0_inv), A_GRP, F_GRP)
+        error_dp_into(qs[k], q_0, A_GRP, F_GRP, chi[k])
 
 
 @njit
@@ -227,10 +293,85 @@ def predicted_moments(chi, x, p, w):
             p[j, i] = acc
 
 
-@njit
-def rotate_into(q, v_n, out):
-    """``out = A(q) v_n`` through ``lct_common.attitude.attitude_matrix`` (one small allocation,
-    against five in ``rotate``: this runs 13 times per filter step)."""
-    a = attitude_matrix(q)
-    for i in range(3):
-        out[i] = a[i, 0] * v_n[0] + a[i, 1] * v_n[1] + a[i, 2] * v_n[2]
+class FilterState:
+    """The Python face of a filter's state buffer (mixin of the two unscented filter cores).
+
+    ``self._st`` is the buffer (:data:`ST_SIZE` values), ``self._v`` its named views
+    (:func:`state_views`). The attributes the cores have always had (``q_ref``, ``x``, ``P``, ``chi``,
+    ``qs``, ``s``, ``q_hat``, ``omega_hat``, ``diag``, ``last_count``, ``n_updates``, ``reset``)
+    read the buffer; assigning one writes into it, so a compiled step always sees it.
+    ``_P_RESET``: the ``par`` slot of the reset flag.
+    """
+
+    _P_RESET = 0
+    _N_DIAG = 6
+
+    def _init_state(self):
+        self._st = np.zeros(ST_SIZE)
+        self._v = state_views(self._st)
+
+    def _view_prop(name):  # noqa: N805 - a helper run at class creation
+        def get(self):
+            return self._v[name]
+
+        def set_(self, value):
+            self._v[name][...] = value
+
+        return property(get, set_)
+
+    q_ref = _view_prop("q_ref")
+    x = _view_prop("x")
+    P = _view_prop("p")
+    chi = _view_prop("chi")
+    qs = _view_prop("qs")
+    s = _view_prop("s")
+    q_hat = _view_prop("q_hat")
+    omega_hat = _view_prop("omega_hat")
+    del _view_prop
+
+    @property
+    def diag(self):
+        return self._v["diag"][:self._N_DIAG]
+
+    @property
+    def last_count(self):
+        s = self._v["s"]
+        return int(s[S_LAST_COUNT]) if s[S_STARTED] != 0.0 else None
+
+    @last_count.setter
+    def last_count(self, value):
+        s = self._v["s"]
+        s[S_STARTED] = 0.0 if value is None else 1.0
+        s[S_LAST_COUNT] = 0.0 if value is None else float(value)
+
+    @property
+    def n_updates(self):
+        return int(self._v["s"][S_N_UPDATES])
+
+    @n_updates.setter
+    def n_updates(self, value):
+        self._v["s"][S_N_UPDATES] = value
+
+    @property
+    def reset(self):
+        return bool(self._v["par"][self._P_RESET])
+
+    @reset.setter
+    def reset(self, value):
+        self._v["par"][self._P_RESET] = 1.0 if value else 0.0
+
+    @property
+    def n_repairs(self) -> int:
+        return int(self._v["s"][S_REPAIRS])
+
+    @property
+    def dp_norm(self) -> float:
+        return float(self._v["s"][S_DP_NORM])
+
+    def _log_repairs(self, log, what):
+        """Log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding."""
+        s = self._v["s"]
+        n = s[S_REPAIRS]
+        if n > s[S_LOG_AT]:
+            s[S_LOG_AT] = 10 ** math.ceil(math.log10(n + 0.5)) - 1
+            log.warning("%s covariance was not positive definite; repaired (%d so far)", what, int(n))

@@ -53,52 +53,82 @@ import math
 
 import numpy as np
 
-from estimator_src.base import EstimatorCore
+from estimator_src.base import (
+    FMU_BAD_INPUT,
+    FMU_REPAIRED,
+    L_BREF,
+    L_GYRO,
+    L_MAGN,
+    L_QADCS,
+    EstimatorCore,
+    fmu_inputs_ok,
+    fmu_write_outputs,
+)
 from estimator_src.tuning import CONSISTENT, DYNAMIC, UsqueTuning, usque_tuning
 from estimator_src.unscented import (
     A_GRP,
     F_GRP,
     N_SIGMA,
-    N,
+    O_DIAG,
+    O_PAR,
+    O_QHAT,
+    O_S,
+    O_WHAT,
+    O_ZS,
+    S_DP_NORM,
+    S_HAVE_SIGMA,
+    S_LAST_COUNT,
+    S_LOG_AT,
+    S_N_UPDATES,
+    S_REPAIRS,
+    S_SKIPPED,
+    S_STARTED,
+    W_SIGMA,
+    FilterState,
     draw_sigma,
-    measurement_update,
+    kernel_views,
+    measurement_update_ws,
     predicted_moments,
-    propagate_quat,
-    rotate_into,
     to_local_errors,
-    unit,
-    weights,
 )
-from lct_common.attitude import dp_to_dq, quat_mult
+from lct_common.attitude import dp_mult_into, normalize_into, rotate_into, rotvec_step_into
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
 
-# indices into the scalar work vector ``s``
-S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED = 0, 1, 2, 3
+# slots of the parameters ``par`` in the state buffer
+P_SIGMA_V, P_SIGMA_U, P_SIGMA_MAGN, P_SR2, P_RESET = range(5)
+"""sigma_v, sigma_u, sigma_magn, sigma_reset_att^2, the reset flag."""
 
 
 @njit
-def usque_step(h, omega_L, y_B, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, chi, qs, s, l_buf, tmp):
-    """One USQUE step (module docstring) on preallocated arrays; returns ``q_hat`` at ``t + h``.
-
-    In/out: ``q_ref`` (4), ``x`` (6), ``p`` (6 x 6), ``chi`` (13 x 6), ``qs`` (13 x 4), ``s``
-    (scalars: have-sigma flag, dp_norm, repair and skipped-update counters). Work: ``l_buf``,
-    ``tmp`` (6 x 6).
-    """
-    w = weights()
+def usque_advance(st, h, omega_L, b_magn_L, b_N):
+    """One USQUE step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
+    slots), from the samples as the LCT delivers them. Afterwards ``q_hat``, ``omega_hat`` (body) and
+    ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing."""
+    q_ref, x, p, chi, qs, s, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par = kernel_views(st)
+    sigma_v, sigma_u = par[P_SIGMA_V], par[P_SIGMA_U]
+    # the magnetometer sample in body axes, R_LCT<-B = diag(-1, -1, 1) (Eq. 1)
+    y_B = v3[0:3]
+    y_B[0] = -b_magn_L[0]
+    y_B[1] = -b_magn_L[1]
+    y_B[2] = b_magn_L[2]
     # -- 1. measurement update at t (Eq. 12) ----------------------------------------------------
     if s[S_HAVE_SIGMA] == 0.0:
         s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
-    ys = np.empty((N_SIGMA, 3))
+    ys = st[O_ZS:O_ZS + N_SIGMA * 3].reshape((N_SIGMA, 3))
     for k in range(N_SIGMA):
         rotate_into(qs[k], b_N, ys[k])
-    r2 = sigma_magn * sigma_magn
-    if not measurement_update(chi, x, p, ys, y_B, np.array([r2, r2, r2]), w):
+    r2 = par[P_SIGMA_MAGN] * par[P_SIGMA_MAGN]
+    r_diag[0] = r2
+    r_diag[1] = r2
+    r_diag[2] = r2
+    if not measurement_update_ws(chi, x, p, ys, y_B, r_diag[0:3], W_SIGMA, wk):
         s[S_SKIPPED] += 1.0  # only for a degenerate measurement: keep the prediction
     # -- 2. fold dp into the attitude, then reset dp (Eq. 9, 24) -------------------------------
     s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
-    q_hat = unit(quat_mult(dp_to_dq(x[:3], A_GRP, F_GRP), q_ref))
+    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
+    normalize_into(q_hat)
     x[0] = 0.0
     x[1] = 0.0
     x[2] = 0.0
@@ -110,22 +140,29 @@ def usque_step(h, omega_L, y_B, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, 
         p[3 + i, 3 + i] += q_bias
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate each sigma point with its own bias ----------------------------------------
-    w_b = np.empty(3)
+    w_b = v3[3:6]
     for k in range(N_SIGMA):
         # omega_B = R_LCT<-B (omega_gyro - beta_k), R = diag(-1, -1, 1) (Eq. 1)
         w_b[0] = -(omega_L[0] - chi[k, 3])
         w_b[1] = -(omega_L[1] - chi[k, 4])
         w_b[2] = omega_L[2] - chi[k, 5]
-        qs[k] = propagate_quat(qs[k], w_b, h)
+        rotvec_step_into(w_b, h, qs[k], qs[k])
     to_local_errors(chi, qs)
     # -- 5. predicted mean and covariance, plus Qbar again --------------------------------------
-    predicted_moments(chi, x, p, w)
+    predicted_moments(chi, x, p, W_SIGMA)
     for i in range(3):
         p[i, i] += q_att
         p[3 + i, 3 + i] += q_bias
-    q_ref[:] = qs[0]
+    for i in range(4):
+        q_ref[i] = qs[0, i]
     s[S_HAVE_SIGMA] = 1.0
-    return unit(quat_mult(dp_to_dq(x[:3], A_GRP, F_GRP), q_ref))
+    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
+    normalize_into(q_hat)
+    # -- outputs: the bias-corrected rate in body axes, the diagnostics ---------------------------
+    omega_hat[0] = -(omega_L[0] - x[3])
+    omega_hat[1] = -(omega_L[1] - x[4])
+    omega_hat[2] = omega_L[2] - x[5]
+    usque_diagnostics(x, p, s, diag)
 
 
 @njit
@@ -140,25 +177,56 @@ def usque_diagnostics(x, p, s, diag):
 
 
 @njit
-def usque_advance(h, omega_L, b_magn_L, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, chi, qs, s, l_buf, tmp,
-                  omega_hat, diag):
-    """:func:`usque_step` from the samples as the LCT delivers them, with the outputs written in
-    place: ``omega_hat`` (body) and ``diag`` (:func:`usque_diagnostics`). Returns ``q_hat``.
-    One compiled call per step: the rotations to body axes (R_LCT<-B = diag(-1, -1, 1), Eq. 1)
-    and the outputs cost no Python-level array operations."""
-    y_B = np.empty(3)
-    y_B[0] = -b_magn_L[0]
-    y_B[1] = -b_magn_L[1]
-    y_B[2] = b_magn_L[2]
-    q_hat = usque_step(h, omega_L, y_B, b_N, sigma_v, sigma_u, sigma_magn, q_ref, x, p, chi, qs, s, l_buf, tmp)
-    omega_hat[0] = -(omega_L[0] - x[3])
-    omega_hat[1] = -(omega_L[1] - x[4])
-    omega_hat[2] = omega_L[2] - x[5]
-    usque_diagnostics(x, p, s, diag)
-    return q_hat
+def usque_on_update(st, q_adcs):
+    """The reset at an ADCS update (module docstring) on the state buffer."""
+    q_ref, x, p, chi, qs, s, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par = kernel_views(st)
+    for i in range(4):
+        q_ref[i] = q_adcs[i]
+        q_hat[i] = q_adcs[i]
+    x[0] = 0.0
+    x[1] = 0.0
+    x[2] = 0.0
+    p[:3, :] = 0.0
+    p[:, :3] = 0.0
+    sr2 = par[P_SR2]
+    p[0, 0] = sr2
+    p[1, 1] = sr2
+    p[2, 2] = sr2
+    s[S_HAVE_SIGMA] = 0.0
 
 
-class Usque(EstimatorCore):
+@njit
+def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
+    """``EstimatorCore.step`` compiled: the ADCS-update detection and reset (estimator_src.base), then
+    :func:`usque_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged."""
+    s = st[O_S:O_S + 8]
+    if s[S_STARTED] == 0.0:
+        s[S_STARTED] = 1.0
+        s[S_LAST_COUNT] = count
+        if st[O_PAR + P_RESET] != 0.0 and count > 0:
+            usque_on_update(st, q_adcs)
+    elif count != s[S_LAST_COUNT]:
+        s[S_LAST_COUNT] = count
+        s[S_N_UPDATES] += 1.0
+        if st[O_PAR + P_RESET] != 0.0:
+            usque_on_update(st, q_adcs)
+    usque_advance(st, h, omega_L, b_magn_L, b_N)
+    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else 0
+
+
+@njit
+def usque_fmu_step(r, st, lay, count, h, tol):
+    """A whole FMU step on the FMU's value array ``r`` (``estimator_src.base.fmu_layout``): check the
+    inputs (``FMU_BAD_INPUT``, nothing changed), :func:`usque_step`, outputs into ``r``."""
+    if not fmu_inputs_ok(r, lay, h, tol):
+        return FMU_BAD_INPUT
+    g, m, b, qa = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS]
+    status = usque_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], count)
+    fmu_write_outputs(r, lay, st[O_QHAT:O_QHAT + 4], st[O_WHAT:O_WHAT + 3], st[O_DIAG:O_DIAG + 6])
+    return status
+
+
+class Usque(FilterState, EstimatorCore):
     """USQUE estimator core (see the module docstring for the algorithm and the reset).
 
     Parameters: ``tuning`` (0 paper, 1 consistent) and ``regime`` (0 dynamic, 1 nominal) select
@@ -166,48 +234,43 @@ class Usque(EstimatorCore):
     (``sigma_v``, ``sigma_u``, ``sigma_magn``, ``beta0``, ``sigma_beta0``, ``sigma_dp0``,
     ``sigma_reset_att``; a negative value keeps the preset). ``beta0_L`` (3 values, rad/s) sets
     the initial bias per axis instead of the preset's scalar.
+
+    The whole filter state lives in one buffer (``estimator_src.unscented.FilterState``); a step is
+    one compiled call (:func:`usque_step`), and an FMU step one more (:func:`usque_fmu_step`).
     """
+
+    _P_RESET = P_RESET
+    _N_DIAG = 6
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), tuning: int = CONSISTENT,
                  regime: int = DYNAMIC, tun: UsqueTuning | None = None, beta0_L=None, **overrides):
+        self._init_state()
         super().__init__(reset, q0)
         self.tun = (tun or usque_tuning(tuning, regime)).with_overrides(**overrides)
         t = self.tun
-        self.q_ref = self.q0.copy()
-        self.x = np.zeros(N)
+        par = self._v["par"]
+        par[P_SIGMA_V], par[P_SIGMA_U], par[P_SIGMA_MAGN] = t.sigma_v, t.sigma_u, t.sigma_magn
+        par[P_SR2] = t.sigma_reset_att**2
+        self.q_ref = self.q0
         self.x[3:] = t.beta0 if beta0_L is None else np.asarray(beta0_L, dtype=float)
         self.P = np.diag([t.sigma_dp0**2] * 3 + [t.sigma_beta0**2] * 3)  # Eq. 17
-        self.chi = np.zeros((N_SIGMA, N))
-        self.qs = np.zeros((N_SIGMA, 4))
-        self.s = np.zeros(4)
-        self._l = np.zeros((N, N))
-        self._tmp = np.zeros((N, N))
-        self.diag = np.zeros(6)
-        """Diagnostics after the last step: bias_hat (3), sigma_att, sigma_bias, dp_norm."""
         usque_diagnostics(self.x, self.P, self.s, self.diag)
-        self._repairs_logged = 0
 
     def on_update(self, q_adcs, omega_adcs):
-        self.q_ref = np.array(q_adcs, dtype=float)
-        self.q_hat = self.q_ref.copy()
-        self.x[:3] = 0.0
-        sr2 = self.tun.sigma_reset_att**2
-        self.P[:3, :] = 0.0
-        self.P[:, :3] = 0.0
-        self.P[0, 0] = self.P[1, 1] = self.P[2, 2] = sr2
-        self.s[S_HAVE_SIGMA] = 0.0
+        usque_on_update(self._st, np.asarray(q_adcs, dtype=float))
+
+    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
+        """``EstimatorCore.step`` in one compiled call (:func:`usque_step`)."""
+        if usque_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, int(adcs_count)):
+            self._log_repairs(log, "USQUE")
 
     def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        t = self.tun
-        self.omega_hat = np.empty(3)
-        self.q_hat = usque_advance(h, np.asarray(omega_gyro_L, dtype=float), np.asarray(b_magn_L, dtype=float),
-                                   np.asarray(b_ref_N, dtype=float), t.sigma_v, t.sigma_u, t.sigma_magn, self.q_ref,
-                                   self.x, self.P, self.chi, self.qs, self.s, self._l, self._tmp, self.omega_hat,
-                                   self.diag)
-        if self.s[S_REPAIRS] > self._repairs_logged:
-            # log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding
-            self._repairs_logged = 10 ** math.ceil(math.log10(self.s[S_REPAIRS] + 0.5)) - 1
-            log.warning("USQUE covariance was not positive definite; repaired (%d so far)", int(self.s[S_REPAIRS]))
+        usque_advance(self._st, h, np.asarray(omega_gyro_L, dtype=float), np.asarray(b_magn_L, dtype=float),
+                      np.asarray(b_ref_N, dtype=float))
+        self._log_repairs(log, "USQUE")
+
+    def fmu_kernel(self):
+        return usque_fmu_step, self._st
 
     # -- diagnostics (ICD) -------------------------------------------------------------------------
     @property
@@ -222,11 +285,3 @@ class Usque(EstimatorCore):
     @property
     def sigma_bias(self) -> float:
         return math.sqrt(max(self.P[3, 3] + self.P[4, 4] + self.P[5, 5], 0.0))
-
-    @property
-    def dp_norm(self) -> float:
-        return float(self.s[S_DP_NORM])
-
-    @property
-    def n_repairs(self) -> int:
-        return int(self.s[S_REPAIRS])

@@ -65,48 +65,82 @@ import math
 
 import numpy as np
 
-from estimator_src.base import EstimatorCore
+from estimator_src.base import (
+    FMU_BAD_INPUT,
+    FMU_REPAIRED,
+    L_BREF,
+    L_GYRO,
+    L_MAGN,
+    L_QADCS,
+    L_TORQUE,
+    L_WADCS,
+    EstimatorCore,
+    fmu_inputs_ok,
+    fmu_write_outputs,
+)
 from estimator_src.tuning import CONSISTENT, DYNAMIC, INERTIA_DEFAULT, UsquesdTuning, usquesd_tuning
 from estimator_src.unscented import (
     A_GRP,
     F_GRP,
     N_SIGMA,
-    N,
+    O_DIAG,
+    O_PAR,
+    O_QHAT,
+    O_S,
+    O_WHAT,
+    S_DP_NORM,
+    S_HAVE_SIGMA,
+    S_LAST_COUNT,
+    S_LOG_AT,
+    S_N_UPDATES,
+    S_REPAIRS,
+    S_SKIPPED,
+    S_STARTED,
+    W_SIGMA,
+    FilterState,
     draw_sigma,
-    measurement_update,
+    kernel_views,
+    measurement_update_ws,
     predicted_moments,
-    propagate_quat,
-    rotate_into,
     to_local_errors,
-    unit,
-    weights,
 )
-from lct_common.attitude import dp_to_dq, quat_mult
+from lct_common.attitude import dp_mult_into, normalize_into, rotate_into, rotvec_step_into
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
 
-S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED = 0, 1, 2, 3
+# slots of the parameters ``par`` in the state buffer
+(P_SIGMA_Q_DP, P_SIGMA_Q_OMEGA, P_SIGMA_GYRO, P_SIGMA_MAGN, P_SR2, P_SRO2, P_RESET, P_RESET_RATE, P_HOLD_RATE,
+ P_INERTIA) = range(10)
+"""sigma_Q_dp, sigma_Q_omega, sigma_gyro, sigma_magn, sigma_reset_att^2, sigma_reset_omega^2, the reset,
+reset_rate and hold_rate flags, the inertia (3 values)."""
 
 
 @njit
 def euler_rate_dot(w, inertia, m, out):
     """Eq. 14 solved for the rate derivative (diagonal inertia), written into ``out``."""
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
-    out[0] = (m[0] - (iz - iy) * w[2] * w[1]) / ix
-    out[1] = (m[1] - (ix - iz) * w[0] * w[2]) / iy
-    out[2] = (m[2] - (iy - ix) * w[1] * w[0]) / iz
+    w0, w1, w2 = w[0], w[1], w[2]
+    out[0] = (m[0] - (iz - iy) * w2 * w1) / ix
+    out[1] = (m[1] - (ix - iz) * w0 * w2) / iy
+    out[2] = (m[2] - (iy - ix) * w1 * w0) / iz
 
 
 @njit
 def rk4_rate(w, inertia, m, h, w_mid, w_end):
     """One RK4 step of Eq. 14 from ``w`` over ``h`` (torque held): ``w_end``; and the midpoint
     estimate ``w + h/2 w_dot(w)`` used to propagate the attitude: ``w_mid``."""
-    k1 = np.empty(3)
-    k2 = np.empty(3)
-    k3 = np.empty(3)
-    k4 = np.empty(3)
-    tmp = np.empty(3)
+    rk4_rate_ws(w, inertia, m, h, w_mid, w_end, np.empty(15))
+
+
+@njit
+def rk4_rate_ws(w, inertia, m, h, w_mid, w_end, wk):
+    """:func:`rk4_rate` with its work space in ``wk`` (15 values); ``w_end`` may alias ``w``."""
+    k1 = wk[0:3]
+    k2 = wk[3:6]
+    k3 = wk[6:9]
+    k4 = wk[9:12]
+    tmp = wk[12:15]
     euler_rate_dot(w, inertia, m, k1)
     for j in range(3):
         tmp[j] = w[j] + 0.5 * h * k1[j]
@@ -123,36 +157,43 @@ def rk4_rate(w, inertia, m, h, w_mid, w_end):
 
 
 @njit
-def usquesd_step(h, omega_B_meas, y_B, b_N, torque_B, inertia, sigma_q_dp, sigma_q_omega, sigma_gyro,
-                 sigma_magn, hold_rate, q_ref, x, p, chi, qs, s, l_buf, tmp):
-    """One USQUESD step (module docstring) on preallocated arrays; returns ``q_hat`` at ``t + h``.
-
-    ``omega_B_meas`` and ``y_B`` are the gyro and magnetometer samples already rotated to body
-    axes. In/out arrays as in :func:`estimator_src.usque.usque_step`.
-    """
-    w = weights()
+def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
+    """One USQUESD step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
+    slots), from the samples as the LCT delivers them (rotated to body axes here, R_LCT<-B =
+    diag(-1, -1, 1) being its own inverse, Eq. 1). Afterwards ``q_hat``, ``omega_hat`` (the predicted
+    rate) and ``diag`` (:func:`usquesd_diagnostics`) of ``st`` hold the outputs at ``t + h``.
+    Allocates nothing."""
+    q_ref, x, p, chi, qs, s, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par = kernel_views(st)
+    inertia = par[P_INERTIA:P_INERTIA + 3]
+    sigma_q_dp, sigma_q_omega = par[P_SIGMA_Q_DP], par[P_SIGMA_Q_OMEGA]
+    hold_rate = par[P_HOLD_RATE] != 0.0
     # -- 1. measurement update at t, Eq. 15, whitened -----------------------------------------
     # Unlike USQUE, the sigma points are drawn afresh from the predicted (x, P): the rate is
     # measured directly, and its process noise added after the propagation must appear in Pyy.
     s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
-    zs = np.empty((N_SIGMA, 6))
-    ig = 1.0 / sigma_gyro
-    im = 1.0 / sigma_magn
-    yk = np.empty(3)
+    ig = 1.0 / par[P_SIGMA_GYRO]
+    im = 1.0 / par[P_SIGMA_MAGN]
+    yk = v3[0:3]
     for k in range(N_SIGMA):
         rotate_into(qs[k], b_N, yk)
         for j in range(3):
             zs[k, j] = chi[k, 3 + j] * ig
             zs[k, 3 + j] = yk[j] * im
-    z = np.empty(6)
-    for j in range(3):
-        z[j] = omega_B_meas[j] * ig
-        z[3 + j] = y_B[j] * im
-    if not measurement_update(chi, x, p, zs, z, np.ones(6), w):
+    # z = [R_B<-LCT omega_gyro; R_B<-LCT b_magn], whitened
+    z[0] = -omega_gyro_L[0] * ig
+    z[1] = -omega_gyro_L[1] * ig
+    z[2] = omega_gyro_L[2] * ig
+    z[3] = -b_magn_L[0] * im
+    z[4] = -b_magn_L[1] * im
+    z[5] = b_magn_L[2] * im
+    for j in range(6):
+        r_diag[j] = 1.0
+    if not measurement_update_ws(chi, x, p, zs, z, r_diag, W_SIGMA, wk):
         s[S_SKIPPED] += 1.0
     # -- 2. fold and reset dp ------------------------------------------------------------------
     s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
-    q_hat = unit(quat_mult(dp_to_dq(x[:3], A_GRP, F_GRP), q_ref))
+    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
+    normalize_into(q_hat)
     x[0] = 0.0
     x[1] = 0.0
     x[2] = 0.0
@@ -167,22 +208,29 @@ def usquesd_step(h, omega_B_meas, y_B, b_N, torque_B, inertia, sigma_q_dp, sigma
         p[3 + i, 3 + i] += q_om_pre
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate rate (Eq. 14) and attitude of every sigma point with its own rate --------
-    w_mid = np.empty(3)
-    w_end = np.empty(3)
+    w_mid = v3[3:6]
+    w_end = v3[6:9]
+    rk_wk = v3[9:24]
     for k in range(N_SIGMA):
-        rk4_rate(chi[k, 3:], inertia, torque_B, h, w_mid, w_end)
-        qs[k] = propagate_quat(qs[k], chi[k, 3:] if hold_rate else w_mid, h)
+        w_k = chi[k, 3:]
+        rk4_rate_ws(w_k, inertia, torque_B, h, w_mid, w_end, rk_wk)
+        rotvec_step_into(w_k if hold_rate else w_mid, h, qs[k], qs[k])
         for j in range(3):
             chi[k, 3 + j] = w_end[j]
     to_local_errors(chi, qs)
     # -- 5. predicted moments plus Qbar ---------------------------------------------------------
-    predicted_moments(chi, x, p, w)
+    predicted_moments(chi, x, p, W_SIGMA)
     for i in range(3):
         p[i, i] += q_dp
         p[3 + i, 3 + i] += q_om_post
-    q_ref[:] = qs[0]
+    for i in range(4):
+        q_ref[i] = qs[0, i]
     s[S_HAVE_SIGMA] = 1.0
-    return unit(quat_mult(dp_to_dq(x[:3], A_GRP, F_GRP), q_ref))
+    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
+    normalize_into(q_hat)
+    for i in range(3):
+        omega_hat[i] = x[3 + i]
+    usquesd_diagnostics(x, p, s, diag)
 
 
 @njit
@@ -195,29 +243,63 @@ def usquesd_diagnostics(x, p, s, diag):
 
 
 @njit
-def usquesd_advance(h, omega_gyro_L, b_magn_L, b_N, torque_B, inertia, sigma_q_dp, sigma_q_omega, sigma_gyro,
-                    sigma_magn, hold_rate, q_ref, x, p, chi, qs, s, l_buf, tmp, omega_hat, diag):
-    """:func:`usquesd_step` from the samples as the LCT delivers them, with the outputs written in
-    place: ``omega_hat`` (the predicted rate, body) and ``diag`` (:func:`usquesd_diagnostics`).
-    Returns ``q_hat``. One compiled call per step, the rotations to body axes included
-    (R_LCT<-B = diag(-1, -1, 1) is its own inverse, Eq. 1)."""
-    w_b = np.empty(3)
-    y_b = np.empty(3)
-    w_b[0] = -omega_gyro_L[0]
-    w_b[1] = -omega_gyro_L[1]
-    w_b[2] = omega_gyro_L[2]
-    y_b[0] = -b_magn_L[0]
-    y_b[1] = -b_magn_L[1]
-    y_b[2] = b_magn_L[2]
-    q_hat = usquesd_step(h, w_b, y_b, b_N, torque_B, inertia, sigma_q_dp, sigma_q_omega, sigma_gyro, sigma_magn,
-                         hold_rate, q_ref, x, p, chi, qs, s, l_buf, tmp)
-    for i in range(3):
-        omega_hat[i] = x[3 + i]
-    usquesd_diagnostics(x, p, s, diag)
-    return q_hat
+def usquesd_on_update(st, q_adcs, omega_adcs):
+    """The reset at an ADCS update (module docstring) on the state buffer."""
+    q_ref, x, p, chi, qs, s, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par = kernel_views(st)
+    for i in range(4):
+        q_ref[i] = q_adcs[i]
+        q_hat[i] = q_adcs[i]
+    x[0] = 0.0
+    x[1] = 0.0
+    x[2] = 0.0
+    p[:3, :] = 0.0
+    p[:, :3] = 0.0
+    sr2 = par[P_SR2]
+    p[0, 0] = sr2
+    p[1, 1] = sr2
+    p[2, 2] = sr2
+    if par[P_RESET_RATE] != 0.0:
+        sro2 = par[P_SRO2]
+        for i in range(3):
+            x[3 + i] = omega_adcs[i]
+            for j in range(3):
+                p[3 + i, 3 + j] = sro2 if i == j else 0.0
+    s[S_HAVE_SIGMA] = 0.0
 
 
-class Usquesd(EstimatorCore):
+@njit
+def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B):
+    """``EstimatorCore.step`` compiled: the ADCS-update detection and reset (estimator_src.base), then
+    :func:`usquesd_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged."""
+    s = st[O_S:O_S + 8]
+    if s[S_STARTED] == 0.0:
+        s[S_STARTED] = 1.0
+        s[S_LAST_COUNT] = count
+        if st[O_PAR + P_RESET] != 0.0 and count > 0:
+            usquesd_on_update(st, q_adcs, omega_adcs)
+    elif count != s[S_LAST_COUNT]:
+        s[S_LAST_COUNT] = count
+        s[S_N_UPDATES] += 1.0
+        if st[O_PAR + P_RESET] != 0.0:
+            usquesd_on_update(st, q_adcs, omega_adcs)
+    usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B)
+    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else 0
+
+
+@njit
+def usquesd_fmu_step(r, st, lay, count, h, tol):
+    """A whole FMU step on the FMU's value array ``r`` (``estimator_src.base.fmu_layout``): check the
+    inputs (``FMU_BAD_INPUT``, nothing changed), :func:`usquesd_step`, outputs into ``r``."""
+    if not fmu_inputs_ok(r, lay, h, tol):
+        return FMU_BAD_INPUT
+    g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], lay[L_TORQUE]
+    status = usquesd_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
+                          r[tq:tq + 3])
+    fmu_write_outputs(r, lay, st[O_QHAT:O_QHAT + 4], st[O_WHAT:O_WHAT + 3], st[O_DIAG:O_DIAG + 3])
+    return status
+
+
+class Usquesd(FilterState, EstimatorCore):
     """USQUESD estimator core (see the module docstring).
 
     ``tuning``/``regime`` select the preset of :mod:`estimator_src.tuning`; ``overrides`` replace
@@ -226,60 +308,73 @@ class Usquesd(EstimatorCore):
     the preset). ``omega0_B`` (3 values, rad/s) sets the initial rate per axis instead of the
     preset's scalar. ``inertia`` is the diagonal principal inertia, kg m^2. ``reset_rate`` and
     ``hold_rate``: see the module docstring.
+
+    The whole filter state lives in one buffer (``estimator_src.unscented.FilterState``); a step is
+    one compiled call (:func:`usquesd_step`), and an FMU step one more (:func:`usquesd_fmu_step`).
     """
+
+    _P_RESET = P_RESET
+    _N_DIAG = 3
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), tuning: int = CONSISTENT,
                  regime: int = DYNAMIC, tun: UsquesdTuning | None = None, omega0_B=None,
                  inertia=INERTIA_DEFAULT, reset_rate: bool = False, hold_rate: bool = False, **overrides):
+        self._init_state()
         super().__init__(reset, q0)
         self.tun = (tun or usquesd_tuning(tuning, regime)).with_overrides(**overrides)
         t = self.tun
-        self.inertia = np.array(inertia, dtype=float)
-        if self.inertia.shape != (3,) or not (self.inertia > 0.0).all():
+        inertia = np.array(inertia, dtype=float)
+        if inertia.shape != (3,) or not (inertia > 0.0).all():
             raise ValueError(f"inertia must be three positive principal moments, got {inertia}")
+        par = self._v["par"]
+        par[P_SIGMA_Q_DP], par[P_SIGMA_Q_OMEGA] = t.sigma_Q_dp, t.sigma_Q_omega
+        par[P_SIGMA_GYRO], par[P_SIGMA_MAGN] = t.sigma_gyro, t.sigma_magn
+        par[P_SR2], par[P_SRO2] = t.sigma_reset_att**2, t.sigma_reset_omega**2
+        par[P_INERTIA:P_INERTIA + 3] = inertia
         self.reset_rate = bool(reset_rate)
         self.hold_rate = bool(hold_rate)
-        self.q_ref = self.q0.copy()
-        self.x = np.zeros(N)
+        self.q_ref = self.q0
         self.x[3:] = t.omega0 if omega0_B is None else np.asarray(omega0_B, dtype=float)
         self.P = np.diag([t.sigma_dp0**2] * 3 + [t.sigma_omega0**2] * 3)  # Eq. 21
-        self.chi = np.zeros((N_SIGMA, N))
-        self.qs = np.zeros((N_SIGMA, 4))
-        self.s = np.zeros(4)
-        self._l = np.zeros((N, N))
-        self._tmp = np.zeros((N, N))
-        self.omega_hat = self.x[3:].copy()
-        self.diag = np.zeros(3)
-        """Diagnostics after the last step: sigma_att, sigma_omega, dp_norm."""
+        self.omega_hat = self.x[3:]
         usquesd_diagnostics(self.x, self.P, self.s, self.diag)
-        self._repairs_logged = 0
+
+    @property
+    def inertia(self) -> np.ndarray:
+        """Diagonal principal inertia, kg m^2 (a view of the state buffer)."""
+        return self._v["par"][P_INERTIA:P_INERTIA + 3]
+
+    @property
+    def reset_rate(self) -> bool:
+        return bool(self._v["par"][P_RESET_RATE])
+
+    @reset_rate.setter
+    def reset_rate(self, value):
+        self._v["par"][P_RESET_RATE] = 1.0 if value else 0.0
+
+    @property
+    def hold_rate(self) -> bool:
+        return bool(self._v["par"][P_HOLD_RATE])
+
+    @hold_rate.setter
+    def hold_rate(self, value):
+        self._v["par"][P_HOLD_RATE] = 1.0 if value else 0.0
 
     def on_update(self, q_adcs, omega_adcs):
-        self.q_ref = np.array(q_adcs, dtype=float)
-        self.q_hat = self.q_ref.copy()
-        self.x[:3] = 0.0
-        self.P[:3, :] = 0.0
-        self.P[:, :3] = 0.0
-        sr2 = self.tun.sigma_reset_att**2
-        self.P[0, 0] = self.P[1, 1] = self.P[2, 2] = sr2
-        if self.reset_rate:
-            self.x[3:] = omega_adcs
-            self.P[3:, 3:] = np.eye(3) * self.tun.sigma_reset_omega**2
-        self.s[S_HAVE_SIGMA] = 0.0
+        usquesd_on_update(self._st, np.asarray(q_adcs, dtype=float), np.asarray(omega_adcs, dtype=float))
+
+    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
+        """``EstimatorCore.step`` in one compiled call (:func:`usquesd_step`)."""
+        if usquesd_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, int(adcs_count), torque_B):
+            self._log_repairs(log, "USQUESD")
 
     def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        t = self.tun
-        self.omega_hat = np.empty(3)
-        self.q_hat = usquesd_advance(h, np.asarray(omega_gyro_L, dtype=float), np.asarray(b_magn_L, dtype=float),
-                                     np.asarray(b_ref_N, dtype=float), np.asarray(torque_B, dtype=float),
-                                     self.inertia, t.sigma_Q_dp, t.sigma_Q_omega, t.sigma_gyro, t.sigma_magn,
-                                     self.hold_rate, self.q_ref, self.x, self.P, self.chi, self.qs, self.s, self._l,
-                                     self._tmp, self.omega_hat, self.diag)
-        if self.s[S_REPAIRS] > self._repairs_logged:
-            # log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding
-            self._repairs_logged = 10 ** math.ceil(math.log10(self.s[S_REPAIRS] + 0.5)) - 1
-            log.warning("USQUESD covariance was not positive definite; repaired (%d so far)",
-                        int(self.s[S_REPAIRS]))
+        usquesd_advance(self._st, h, np.asarray(omega_gyro_L, dtype=float), np.asarray(b_magn_L, dtype=float),
+                        np.asarray(b_ref_N, dtype=float), np.asarray(torque_B, dtype=float))
+        self._log_repairs(log, "USQUESD")
+
+    def fmu_kernel(self):
+        return usquesd_fmu_step, self._st
 
     @property
     def sigma_att(self) -> float:
@@ -288,11 +383,3 @@ class Usquesd(EstimatorCore):
     @property
     def sigma_omega(self) -> float:
         return math.sqrt(max(self.P[3, 3] + self.P[4, 4] + self.P[5, 5], 0.0))
-
-    @property
-    def dp_norm(self) -> float:
-        return float(self.s[S_DP_NORM])
-
-    @property
-    def n_repairs(self) -> int:
-        return int(self.s[S_REPAIRS])
