@@ -14,9 +14,10 @@ import math
 import numpy as np
 
 from lct_common.attitude import (
-    dp_mult_into,
-    error_dp_into,
+    dp_to_dq_t,
+    dq_to_dp_t,
     normalize_into,
+    quat_mult_t,
     rotate_into,  # noqa: F401 - re-exported: the filters' rotation, A(q) v
     rotvec_step_into,
 )
@@ -188,8 +189,10 @@ def draw_sigma(x, p, q_center, chi, qs, l_buf, tmp):
         for j in range(N):
             chi[1 + i, j] = x[j] + l_buf[j, i]
             chi[1 + N + i, j] = x[j] - l_buf[j, i]
+    c1, c2, c3, c4 = q_center[0], q_center[1], q_center[2], q_center[3]
     for k in range(N_SIGMA):
-        dp_mult_into(chi[k], A_GRP, F_GRP, q_center, qs[k])
+        e1, e2, e3, e4 = dp_to_dq_t(chi[k, 0], chi[k, 1], chi[k, 2], A_GRP, F_GRP)
+        qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = quat_mult_t(e1, e2, e3, e4, c1, c2, c3, c4)
     return rep
 
 
@@ -215,49 +218,70 @@ def measurement_update(chi, x, p, zs, z, r_diag, w):
 
 @njit
 def measurement_update_ws(chi, x, p, zs, z, r_diag, w, wk):
-    """:func:`measurement_update` with its work space in ``wk`` (at least 2 m + 2 m^2 + 2 N m values)."""
+    """:func:`measurement_update` with its work space in ``wk`` (at least 2 m + 2 m^2 + 2 N m values),
+    indexed flat (``wk`` holds ``z_bar``, ``dz``, then ``Pzz``, ``Pxz`` and the gain row by row)."""
     m = z.shape[0]
-    z_bar = wk[0:m]
-    dz = wk[m:2 * m]
-    o = 2 * m
-    pzz = wk[o:o + m * m].reshape((m, m))
-    o += m * m
-    lzz = wk[o:o + m * m].reshape((m, m))
-    o += m * m
-    pxz = wk[o:o + N * m].reshape((N, m))
-    o += N * m
-    gain = wk[o:o + N * m].reshape((N, m))
-    z_bar[:] = 0.0
-    pzz[:, :] = 0.0
-    pxz[:, :] = 0.0
+    o_dz = m
+    o_pzz = 2 * m
+    o_pxz = o_pzz + m * m
+    o_gain = o_pxz + N * m
+    for i in range(o_gain):
+        wk[i] = 0.0
     for k in range(N_SIGMA):
         for i in range(m):
-            z_bar[i] += w[k] * zs[k, i]
+            wk[i] += w[k] * zs[k, i]
     for k in range(N_SIGMA):
+        wk_ = w[k]
         for i in range(m):
-            dz[i] = zs[k, i] - z_bar[i]
+            wk[o_dz + i] = zs[k, i] - wk[i]
         for i in range(m):
+            dzi = wk[o_dz + i]
             for j in range(i, m):
-                pzz[i, j] += w[k] * dz[i] * dz[j]
+                wk[o_pzz + i * m + j] += wk_ * dzi * wk[o_dz + j]
             for j in range(N):
-                pxz[j, i] += w[k] * (chi[k, j] - x[j]) * dz[i]
+                wk[o_pxz + j * m + i] += wk_ * (chi[k, j] - x[j]) * dzi
+    pzz = wk[o_pzz:o_pzz + m * m]
     for i in range(m):
-        pzz[i, i] += r_diag[i]
+        pzz[i * m + i] += r_diag[i]
         for j in range(i + 1, m):
-            pzz[j, i] = pzz[i, j]
-    if not chol_lower(pzz, lzz):
-        return False
-    chol_solve_right(lzz, pxz, gain)
+            pzz[j * m + i] = pzz[i * m + j]
+    # Cholesky factor of Pzz in place (lower triangle; chol_lower's arithmetic), then the gain
+    # K = Pxz Pzz^-1 row by row (chol_solve_right's)
+    for j in range(m):
+        acc = pzz[j * m + j]
+        for k in range(j):
+            acc -= pzz[j * m + k] * pzz[j * m + k]
+        if not (acc > 0.0) or not math.isfinite(acc):
+            return False
+        d = math.sqrt(acc)
+        pzz[j * m + j] = d
+        for i in range(j + 1, m):
+            acc = pzz[i * m + j]
+            for k in range(j):
+                acc -= pzz[i * m + k] * pzz[j * m + k]
+            pzz[i * m + j] = acc / d
+    gain = wk[o_gain:o_gain + N * m]
+    for r in range(N):
+        for i in range(m):
+            acc = wk[o_pxz + r * m + i]
+            for j in range(i):
+                acc -= pzz[i * m + j] * gain[r * m + j]
+            gain[r * m + i] = acc / pzz[i * m + i]
+        for i in range(m - 1, -1, -1):
+            acc = gain[r * m + i]
+            for j in range(i + 1, m):
+                acc -= pzz[j * m + i] * gain[r * m + j]
+            gain[r * m + i] = acc / pzz[i * m + i]
     for i in range(N):
         acc = 0.0
         for j in range(m):
-            acc += gain[i, j] * (z[j] - z_bar[j])
+            acc += gain[i * m + j] * (z[j] - wk[j])
         x[i] += acc
     for i in range(N):
         for j in range(i, N):
             acc = 0.0
             for l in range(m):
-                acc += gain[i, l] * pxz[j, l]
+                acc += gain[i * m + l] * wk[o_pxz + j * m + l]
             p[i, j] -= acc
             p[j, i] = p[i, j]
     symmetrize(p)
@@ -271,9 +295,10 @@ def to_local_errors(chi, qs):
     chi[0, 0] = 0.0
     chi[0, 1] = 0.0
     chi[0, 2] = 0.0
-    q_0 = qs[0]
+    p1, p2, p3, p4 = -qs[0, 0], -qs[0, 1], -qs[0, 2], qs[0, 3]
     for k in range(1, N_SIGMA):
-        error_dp_into(qs[k], q_0, A_GRP, F_GRP, chi[k])
+        e0, e1, e2, e3 = quat_mult_t(qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3], p1, p2, p3, p4)
+        chi[k, 0], chi[k, 1], chi[k, 2] = dq_to_dp_t(e0, e1, e2, e3, A_GRP, F_GRP)
 
 
 @njit

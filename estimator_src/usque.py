@@ -74,7 +74,6 @@ from estimator_src.unscented import (
     O_QHAT,
     O_S,
     O_WHAT,
-    O_ZS,
     S_DP_NORM,
     S_HAVE_SIGMA,
     S_LAST_COUNT,
@@ -91,7 +90,7 @@ from estimator_src.unscented import (
     predicted_moments,
     to_local_errors,
 )
-from lct_common.attitude import dp_mult_into, normalize_into, rotate_into, rotvec_step_into
+from lct_common.attitude import dp_mult_into, normalize_into, rotate_t, rotvec_step_t
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
@@ -116,9 +115,10 @@ def usque_advance(st, h, omega_L, b_magn_L, b_N):
     # -- 1. measurement update at t (Eq. 12) ----------------------------------------------------
     if s[S_HAVE_SIGMA] == 0.0:
         s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
-    ys = st[O_ZS:O_ZS + N_SIGMA * 3].reshape((N_SIGMA, 3))
+    ys = zs[:, 0:3]
+    b0, b1, b2 = b_N[0], b_N[1], b_N[2]
     for k in range(N_SIGMA):
-        rotate_into(qs[k], b_N, ys[k])
+        ys[k, 0], ys[k, 1], ys[k, 2] = rotate_t(qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3], b0, b1, b2)
     r2 = par[P_SIGMA_MAGN] * par[P_SIGMA_MAGN]
     r_diag[0] = r2
     r_diag[1] = r2
@@ -140,13 +140,11 @@ def usque_advance(st, h, omega_L, b_magn_L, b_N):
         p[3 + i, 3 + i] += q_bias
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate each sigma point with its own bias ----------------------------------------
-    w_b = v3[3:6]
+    g0, g1, g2 = omega_L[0], omega_L[1], omega_L[2]
     for k in range(N_SIGMA):
         # omega_B = R_LCT<-B (omega_gyro - beta_k), R = diag(-1, -1, 1) (Eq. 1)
-        w_b[0] = -(omega_L[0] - chi[k, 3])
-        w_b[1] = -(omega_L[1] - chi[k, 4])
-        w_b[2] = omega_L[2] - chi[k, 5]
-        rotvec_step_into(w_b, h, qs[k], qs[k])
+        qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = rotvec_step_t(-(g0 - chi[k, 3]), -(g1 - chi[k, 4]), g2 - chi[k, 5],
+                                                               h, qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3])
     to_local_errors(chi, qs)
     # -- 5. predicted mean and covariance, plus Qbar again --------------------------------------
     predicted_moments(chi, x, p, W_SIGMA)

@@ -104,7 +104,7 @@ from estimator_src.unscented import (
     predicted_moments,
     to_local_errors,
 )
-from lct_common.attitude import dp_mult_into, normalize_into, rotate_into, rotvec_step_into
+from lct_common.attitude import dp_mult_into, normalize_into, rotate_t, rotvec_step_t
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
@@ -117,43 +117,37 @@ reset_rate and hold_rate flags, the inertia (3 values)."""
 
 
 @njit
+def euler_rate_dot_t(w0, w1, w2, ix, iy, iz, m0, m1, m2):
+    """Eq. 14 solved for the rate derivative (diagonal inertia), on components, as a 3-tuple."""
+    return ((m0 - (iz - iy) * w2 * w1) / ix, (m1 - (ix - iz) * w0 * w2) / iy, (m2 - (iy - ix) * w1 * w0) / iz)
+
+
+@njit
 def euler_rate_dot(w, inertia, m, out):
     """Eq. 14 solved for the rate derivative (diagonal inertia), written into ``out``."""
-    ix, iy, iz = inertia[0], inertia[1], inertia[2]
-    w0, w1, w2 = w[0], w[1], w[2]
-    out[0] = (m[0] - (iz - iy) * w2 * w1) / ix
-    out[1] = (m[1] - (ix - iz) * w0 * w2) / iy
-    out[2] = (m[2] - (iy - ix) * w1 * w0) / iz
+    out[0], out[1], out[2] = euler_rate_dot_t(w[0], w[1], w[2], inertia[0], inertia[1], inertia[2], m[0], m[1], m[2])
+
+
+@njit
+def rk4_rate_t(w0, w1, w2, ix, iy, iz, m0, m1, m2, h):
+    """One RK4 step of Eq. 14 from ``w`` over ``h`` (torque held), on components: returns the
+    midpoint estimate ``w + h/2 w_dot(w)`` (3) used to propagate the attitude, then the end rate (3)."""
+    a0, a1, a2 = euler_rate_dot_t(w0, w1, w2, ix, iy, iz, m0, m1, m2)
+    t0, t1, t2 = w0 + 0.5 * h * a0, w1 + 0.5 * h * a1, w2 + 0.5 * h * a2
+    b0, b1, b2 = euler_rate_dot_t(t0, t1, t2, ix, iy, iz, m0, m1, m2)
+    c0, c1, c2 = euler_rate_dot_t(w0 + 0.5 * h * b0, w1 + 0.5 * h * b1, w2 + 0.5 * h * b2, ix, iy, iz, m0, m1, m2)
+    d0, d1, d2 = euler_rate_dot_t(w0 + h * c0, w1 + h * c1, w2 + h * c2, ix, iy, iz, m0, m1, m2)
+    k = h / 6.0
+    return (t0, t1, t2, w0 + k * (a0 + 2.0 * b0 + 2.0 * c0 + d0), w1 + k * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
+            w2 + k * (a2 + 2.0 * b2 + 2.0 * c2 + d2))
 
 
 @njit
 def rk4_rate(w, inertia, m, h, w_mid, w_end):
     """One RK4 step of Eq. 14 from ``w`` over ``h`` (torque held): ``w_end``; and the midpoint
-    estimate ``w + h/2 w_dot(w)`` used to propagate the attitude: ``w_mid``."""
-    rk4_rate_ws(w, inertia, m, h, w_mid, w_end, np.empty(15))
-
-
-@njit
-def rk4_rate_ws(w, inertia, m, h, w_mid, w_end, wk):
-    """:func:`rk4_rate` with its work space in ``wk`` (15 values); ``w_end`` may alias ``w``."""
-    k1 = wk[0:3]
-    k2 = wk[3:6]
-    k3 = wk[6:9]
-    k4 = wk[9:12]
-    tmp = wk[12:15]
-    euler_rate_dot(w, inertia, m, k1)
-    for j in range(3):
-        tmp[j] = w[j] + 0.5 * h * k1[j]
-        w_mid[j] = tmp[j]
-    euler_rate_dot(tmp, inertia, m, k2)
-    for j in range(3):
-        tmp[j] = w[j] + 0.5 * h * k2[j]
-    euler_rate_dot(tmp, inertia, m, k3)
-    for j in range(3):
-        tmp[j] = w[j] + h * k3[j]
-    euler_rate_dot(tmp, inertia, m, k4)
-    for j in range(3):
-        w_end[j] = w[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    estimate ``w + h/2 w_dot(w)`` used to propagate the attitude: ``w_mid`` (:func:`rk4_rate_t`)."""
+    r = rk4_rate_t(w[0], w[1], w[2], inertia[0], inertia[1], inertia[2], m[0], m[1], m[2], h)
+    w_mid[0], w_mid[1], w_mid[2], w_end[0], w_end[1], w_end[2] = r
 
 
 @njit
@@ -173,12 +167,14 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
     s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
     ig = 1.0 / par[P_SIGMA_GYRO]
     im = 1.0 / par[P_SIGMA_MAGN]
-    yk = v3[0:3]
+    b0, b1, b2 = b_N[0], b_N[1], b_N[2]
     for k in range(N_SIGMA):
-        rotate_into(qs[k], b_N, yk)
+        y0, y1, y2 = rotate_t(qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3], b0, b1, b2)
         for j in range(3):
             zs[k, j] = chi[k, 3 + j] * ig
-            zs[k, 3 + j] = yk[j] * im
+        zs[k, 3] = y0 * im
+        zs[k, 4] = y1 * im
+        zs[k, 5] = y2 * im
     # z = [R_B<-LCT omega_gyro; R_B<-LCT b_magn], whitened
     z[0] = -omega_gyro_L[0] * ig
     z[1] = -omega_gyro_L[1] * ig
@@ -208,15 +204,15 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
         p[3 + i, 3 + i] += q_om_pre
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate rate (Eq. 14) and attitude of every sigma point with its own rate --------
-    w_mid = v3[3:6]
-    w_end = v3[6:9]
-    rk_wk = v3[9:24]
+    ix, iy, iz = inertia[0], inertia[1], inertia[2]
+    m0, m1, m2 = torque_B[0], torque_B[1], torque_B[2]
     for k in range(N_SIGMA):
-        w_k = chi[k, 3:]
-        rk4_rate_ws(w_k, inertia, torque_B, h, w_mid, w_end, rk_wk)
-        rotvec_step_into(w_k if hold_rate else w_mid, h, qs[k], qs[k])
-        for j in range(3):
-            chi[k, 3 + j] = w_end[j]
+        w0, w1, w2 = chi[k, 3], chi[k, 4], chi[k, 5]
+        mid0, mid1, mid2, e0, e1, e2 = rk4_rate_t(w0, w1, w2, ix, iy, iz, m0, m1, m2, h)
+        if not hold_rate:
+            w0, w1, w2 = mid0, mid1, mid2
+        qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = rotvec_step_t(w0, w1, w2, h, qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3])
+        chi[k, 3], chi[k, 4], chi[k, 5] = e0, e1, e2
     to_local_errors(chi, qs)
     # -- 5. predicted moments plus Qbar ---------------------------------------------------------
     predicted_moments(chi, x, p, W_SIGMA)

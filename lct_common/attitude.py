@@ -319,105 +319,68 @@ def error_angles(q_true: np.ndarray, q_hat: np.ndarray) -> np.ndarray:
 
 # -- allocation-free variants for the filters' hot loops ---------------------------------------------
 # Each computes exactly what its allocating counterpart above computes (same operations in the same
-# order, so the same bits) and writes the result into a preallocated ``out``. Every input is read
-# into locals before ``out`` is written, so ``out`` may be one of the inputs.
+# order, so the same bits). The ``*_t`` kernels take and return scalars (tuples live in registers:
+# no array, no view); the ``*_into`` kernels write into a preallocated ``out`` and read every input
+# before writing, so ``out`` may be one of the inputs.
 
 
 @njit
-def quat_mult_into(q, p, out):
-    """:func:`quat_mult` written into ``out`` (4); ``out`` may alias ``q`` or ``p``."""
-    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
-    p1, p2, p3, p4 = p[0], p[1], p[2], p[3]
-    out[0] = q4 * p1 + p4 * q1 - (q2 * p3 - q3 * p2)
-    out[1] = q4 * p2 + p4 * q2 - (q3 * p1 - q1 * p3)
-    out[2] = q4 * p3 + p4 * q3 - (q1 * p2 - q2 * p1)
-    out[3] = q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3)
+def quat_mult_t(q1, q2, q3, q4, p1, p2, p3, p4):
+    """:func:`quat_mult` on components: ``q (x) p`` as a 4-tuple."""
+    return (q4 * p1 + p4 * q1 - (q2 * p3 - q3 * p2),
+            q4 * p2 + p4 * q2 - (q3 * p1 - q1 * p3),
+            q4 * p3 + p4 * q3 - (q1 * p2 - q2 * p1),
+            q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3))
 
 
 @njit
-def quat_mult_inv_into(q, p, out):
-    """``q (x) p^-1`` (:func:`quat_mult` with :func:`quat_inv`) into ``out``, for a unit ``p``."""
-    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
-    p1, p2, p3, p4 = -p[0], -p[1], -p[2], p[3]
-    out[0] = q4 * p1 + p4 * q1 - (q2 * p3 - q3 * p2)
-    out[1] = q4 * p2 + p4 * q2 - (q3 * p1 - q1 * p3)
-    out[2] = q4 * p3 + p4 * q3 - (q1 * p2 - q2 * p1)
-    out[3] = q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3)
-
-
-@njit
-def dp_to_dq_into(dp, a, f, out):
-    """:func:`dp_to_dq` (paper Eq. 9) written into ``out`` (4); reads ``dp[0:3]``."""
-    d0, d1, d2 = dp[0], dp[1], dp[2]
+def dp_to_dq_t(d0, d1, d2, a, f):
+    """:func:`dp_to_dq` (paper Eq. 9) on components, as a 4-tuple."""
     n2 = d0 * d0 + d1 * d1 + d2 * d2
     dq4 = (-a * n2 + f * math.sqrt(f * f + (1.0 - a * a) * n2)) / (f * f + n2)
     k = (a + dq4) / f
-    out[0] = k * d0
-    out[1] = k * d1
-    out[2] = k * d2
-    out[3] = dq4
+    return k * d0, k * d1, k * d2, dq4
 
 
 @njit
-def dp_mult_into(dp, a, f, q, out):
-    """``dp_to_dq(dp, a, f) (x) q`` (paper Eq. 9, then Shuster's product) into ``out`` (4): the
-    attitude of a local error ``dp`` about the reference ``q``. ``out`` may alias ``q``."""
-    d0, d1, d2 = dp[0], dp[1], dp[2]
-    n2 = d0 * d0 + d1 * d1 + d2 * d2
-    dq4 = (-a * n2 + f * math.sqrt(f * f + (1.0 - a * a) * n2)) / (f * f + n2)
-    k = (a + dq4) / f
-    q1, q2, q3, q4 = k * d0, k * d1, k * d2, dq4
-    p1, p2, p3, p4 = q[0], q[1], q[2], q[3]
-    out[0] = q4 * p1 + p4 * q1 - (q2 * p3 - q3 * p2)
-    out[1] = q4 * p2 + p4 * q2 - (q3 * p1 - q1 * p3)
-    out[2] = q4 * p3 + p4 * q3 - (q1 * p2 - q2 * p1)
-    out[3] = q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3)
+def dq_to_dp_t(e0, e1, e2, e3, a, f):
+    """:func:`dq_to_dp` (paper Eq. 8, ``dq4 >= 0`` representative) on components, as a 3-tuple."""
+    s = 1.0 if e3 >= 0.0 else -1.0
+    k = f / (a + s * e3)
+    return k * s * e0, k * s * e1, k * s * e2
 
 
 @njit
-def dq_to_dp_into(dq, a, f, out):
-    """:func:`dq_to_dp` (paper Eq. 8, ``dq4 >= 0`` representative) written into ``out[0:3]``."""
-    s = 1.0 if dq[3] >= 0.0 else -1.0
-    k = f / (a + s * dq[3])
-    d0, d1, d2 = dq[0], dq[1], dq[2]
-    out[0] = k * s * d0
-    out[1] = k * s * d1
-    out[2] = k * s * d2
-
-
-@njit
-def normalize_into(q):
-    """``q / |q|`` in place (4 components), no checks: for quaternions known to be near unit."""
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    for i in range(4):
-        q[i] /= n
-
-
-@njit
-def rotvec_step_into(w, dt, q, out):
-    """``quat_from_rotvec(w dt) (x) q``, normalised, into ``out`` (may alias ``q``): the exact step of
-    ``q_dot = 1/2 Xi(q) w`` for a rate ``w`` held over ``dt`` (Crassidis & Markley 2003, Eq. 29-30;
-    the same rotation as :func:`quat_propagate`, composed as a product instead of a 4x4 matrix)."""
-    ph0, ph1, ph2 = w[0] * dt, w[1] * dt, w[2] * dt
+def rotvec_quat_t(ph0, ph1, ph2):
+    """:func:`quat_from_rotvec` on components, as a 4-tuple."""
     ang = math.sqrt(ph0 * ph0 + ph1 * ph1 + ph2 * ph2)
     if ang > 1e-12:
         s = math.sin(0.5 * ang) / ang
     else:
         s = 0.5 - ang * ang / 48.0
-    q1, q2, q3, q4 = s * ph0, s * ph1, s * ph2, math.cos(0.5 * ang)
-    p1, p2, p3, p4 = q[0], q[1], q[2], q[3]
-    out[0] = q4 * p1 + p4 * q1 - (q2 * p3 - q3 * p2)
-    out[1] = q4 * p2 + p4 * q2 - (q3 * p1 - q1 * p3)
-    out[2] = q4 * p3 + p4 * q3 - (q1 * p2 - q2 * p1)
-    out[3] = q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3)
-    normalize_into(out)
+    return s * ph0, s * ph1, s * ph2, math.cos(0.5 * ang)
 
 
 @njit
-def rotate_into(q, v_n, out):
-    """``out = A(q) v_n`` (inertial to body) through the entries of :func:`attitude_matrix`, with no
-    temporary array; ``out`` must not alias ``v_n``."""
-    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
+def normalize_t(q1, q2, q3, q4):
+    """``q / |q|`` on components, no checks (for quaternions known to be near unit), as a 4-tuple."""
+    n = math.sqrt(q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4)
+    return q1 / n, q2 / n, q3 / n, q4 / n
+
+
+@njit
+def rotvec_step_t(w0, w1, w2, dt, p1, p2, p3, p4):
+    """``quat_from_rotvec(w dt) (x) p``, normalised, on components: the exact step of
+    ``q_dot = 1/2 Xi(q) w`` for a rate ``w`` held over ``dt`` (Crassidis & Markley 2003, Eq. 29-30;
+    the same rotation as :func:`quat_propagate`, composed as a product instead of a 4x4 matrix)."""
+    r1, r2, r3, r4 = rotvec_quat_t(w0 * dt, w1 * dt, w2 * dt)
+    q1, q2, q3, q4 = quat_mult_t(r1, r2, r3, r4, p1, p2, p3, p4)
+    return normalize_t(q1, q2, q3, q4)
+
+
+@njit
+def rotate_t(q1, q2, q3, q4, v0, v1, v2):
+    """``A(q) v`` (inertial to body) through the entries of :func:`attitude_matrix`, as a 3-tuple."""
     a00 = q1 * q1 - q2 * q2 - q3 * q3 + q4 * q4
     a01 = 2.0 * (q1 * q2 + q3 * q4)
     a02 = 2.0 * (q1 * q3 - q2 * q4)
@@ -427,10 +390,33 @@ def rotate_into(q, v_n, out):
     a20 = 2.0 * (q1 * q3 + q2 * q4)
     a21 = 2.0 * (q2 * q3 - q1 * q4)
     a22 = -q1 * q1 - q2 * q2 + q3 * q3 + q4 * q4
-    v0, v1, v2 = v_n[0], v_n[1], v_n[2]
-    out[0] = a00 * v0 + a01 * v1 + a02 * v2
-    out[1] = a10 * v0 + a11 * v1 + a12 * v2
-    out[2] = a20 * v0 + a21 * v1 + a22 * v2
+    return (a00 * v0 + a01 * v1 + a02 * v2, a10 * v0 + a11 * v1 + a12 * v2, a20 * v0 + a21 * v1 + a22 * v2)
+
+
+@njit
+def quat_mult_into(q, p, out):
+    """:func:`quat_mult` written into ``out`` (4); ``out`` may alias ``q`` or ``p``."""
+    out[0], out[1], out[2], out[3] = quat_mult_t(q[0], q[1], q[2], q[3], p[0], p[1], p[2], p[3])
+
+
+@njit
+def dp_to_dq_into(dp, a, f, out):
+    """:func:`dp_to_dq` (paper Eq. 9) written into ``out`` (4); reads ``dp[0:3]``."""
+    out[0], out[1], out[2], out[3] = dp_to_dq_t(dp[0], dp[1], dp[2], a, f)
+
+
+@njit
+def dp_mult_into(dp, a, f, q, out):
+    """``dp_to_dq(dp, a, f) (x) q`` (paper Eq. 9, then Shuster's product) into ``out`` (4): the
+    attitude of a local error ``dp`` about the reference ``q``. ``out`` may alias ``q``."""
+    e1, e2, e3, e4 = dp_to_dq_t(dp[0], dp[1], dp[2], a, f)
+    out[0], out[1], out[2], out[3] = quat_mult_t(e1, e2, e3, e4, q[0], q[1], q[2], q[3])
+
+
+@njit
+def dq_to_dp_into(dq, a, f, out):
+    """:func:`dq_to_dp` (paper Eq. 8, ``dq4 >= 0`` representative) written into ``out[0:3]``."""
+    out[0], out[1], out[2] = dq_to_dp_t(dq[0], dq[1], dq[2], dq[3], a, f)
 
 
 @njit
@@ -438,14 +424,23 @@ def error_dp_into(q, p, a, f, out):
     """Generalised Rodrigues parameters (paper Eq. 8, ``dq4 >= 0`` representative) of the error
     quaternion ``dq = q (x) p^-1`` (unit ``p``), i.e. ``dq_to_dp(quat_mult(q, quat_inv(p)), a, f)``,
     written into ``out[0:3]`` with no temporary array."""
-    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
-    p1, p2, p3, p4 = -p[0], -p[1], -p[2], p[3]
-    e0 = q4 * p1 + p4 * q1 - (q2 * p3 - q3 * p2)
-    e1 = q4 * p2 + p4 * q2 - (q3 * p1 - q1 * p3)
-    e2 = q4 * p3 + p4 * q3 - (q1 * p2 - q2 * p1)
-    e3 = q4 * p4 - (q1 * p1 + q2 * p2 + q3 * p3)
-    s = 1.0 if e3 >= 0.0 else -1.0
-    k = f / (a + s * e3)
-    out[0] = k * s * e0
-    out[1] = k * s * e1
-    out[2] = k * s * e2
+    e0, e1, e2, e3 = quat_mult_t(q[0], q[1], q[2], q[3], -p[0], -p[1], -p[2], p[3])
+    out[0], out[1], out[2] = dq_to_dp_t(e0, e1, e2, e3, a, f)
+
+
+@njit
+def normalize_into(q):
+    """``q / |q|`` in place (4 components), no checks: for quaternions known to be near unit."""
+    q[0], q[1], q[2], q[3] = normalize_t(q[0], q[1], q[2], q[3])
+
+
+@njit
+def rotvec_step_into(w, dt, q, out):
+    """:func:`rotvec_step_t` on arrays, into ``out`` (may alias ``q``)."""
+    out[0], out[1], out[2], out[3] = rotvec_step_t(w[0], w[1], w[2], dt, q[0], q[1], q[2], q[3])
+
+
+@njit
+def rotate_into(q, v_n, out):
+    """``out = A(q) v_n`` (:func:`rotate_t`) with no temporary array."""
+    out[0], out[1], out[2] = rotate_t(q[0], q[1], q[2], q[3], v_n[0], v_n[1], v_n[2])
