@@ -116,6 +116,11 @@ class EstimatorCore:
         calls :meth:`step` with views of its value array."""
         return None
 
+    fmu_layout = staticmethod(fmu_layout)
+
+    def fmu_status(self, status: int):
+        """Called by the adapter after a compiled FMU step that returned a positive status."""
+
     def on_first(self, q_adcs, omega_adcs, have_update: bool):
         """First step: with ``reset`` and an ADCS update available, start from it; else from q0."""
         if self.reset and have_update:

@@ -270,6 +270,10 @@ class Usque(FilterState, EstimatorCore):
     def fmu_kernel(self):
         return usque_fmu_step, self._st
 
+    def fmu_status(self, status):
+        if status == FMU_REPAIRED:
+            self._log_repairs(log, "USQUE")
+
     # -- diagnostics (ICD) -------------------------------------------------------------------------
     @property
     def bias_hat(self) -> np.ndarray:

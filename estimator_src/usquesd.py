@@ -372,6 +372,10 @@ class Usquesd(FilterState, EstimatorCore):
     def fmu_kernel(self):
         return usquesd_fmu_step, self._st
 
+    def fmu_status(self, status):
+        if status == FMU_REPAIRED:
+            self._log_repairs(log, "USQUESD")
+
     @property
     def sigma_att(self) -> float:
         return math.sqrt(max(self.P[0, 0] + self.P[1, 1] + self.P[2, 2], 0.0))

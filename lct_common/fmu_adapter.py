@@ -23,12 +23,20 @@ What the base class does for every FMU:
   error-level log message that names the variable (or the exception) and the simulation time,
   never as a crash of the host; a bad parameter is logged at initialisation and refuses every
   step (no exception ever reaches pythonfmu: see ``exit_initialization_mode``);
-- ``fmi2Reset`` returns the instance to its start values and rebuilds the core.
+- ``fmi2Reset`` returns the instance to its start values and rebuilds the core;
+- batched ``fmi2SetReal``/``fmi2GetReal`` of consecutive references (what the master sends) are one
+  ``struct.pack_into`` into / one ``tolist`` of the value array.
+
+:class:`EstimatorSlave` adds a fast path: when the core offers a compiled FMU step
+(``estimator_src.base``), ``do_step`` is one compiled call that checks the inputs, steps the core
+and writes the outputs into the value array; only a refused step goes through the Python path
+above, which names the reason.
 """
 
 from __future__ import annotations
 
 import math
+import struct
 import traceback
 
 import numpy as np
@@ -78,7 +86,9 @@ class VectorSlave(Fmi2Slave):
         self._quat_inputs: list[tuple[str, slice]] = []
         self._failed = False
         self._idx_cache: dict[tuple, tuple] = {}
-        self._last_get = self._last_set = (None, None, None)
+        self._last_get = self._last_set = (None, None, None, None)
+        self._bytes = memoryview(self._r).cast("B")  # the value array as bytes, for struct.pack_into
+        self._int_names: dict[int, str] = {}
 
     # -- declaration -------------------------------------------------------------------------------
     def add_real(self, name, n=None, causality="output", description="", start=0.0, variability=None):
@@ -138,6 +148,8 @@ class VectorSlave(Fmi2Slave):
             kw["initial"] = Fmi2Initial.exact
         setattr(self, name, cast(start))
         self._other_starts[name] = cast(start)
+        if cls is Integer:
+            self._int_names[len(self.vars)] = name
         self.register_variable(cls(name, start=cast(start), **kw), nested=False)
 
     def declare_quaternion_input(self, name, view):
@@ -196,12 +208,17 @@ class VectorSlave(Fmi2Slave):
         try:
             self.step(current_time, step_size)
         except Exception as exc:
-            tb = traceback.extract_tb(exc.__traceback__)[-1]
-            self._error(f"{type(exc).__name__} in step: {exc} ({tb.filename.rsplit('/', 1)[-1]}:"
-                        f"{tb.lineno})", current_time)
-            self._failed = True
-            return False
+            return self._step_failed(exc, current_time)
         return True
+
+    def _step_failed(self, exc, current_time):
+        """An exception inside the core: log it (with where it was raised), enter the error state,
+        refuse the step."""
+        tb = traceback.extract_tb(exc.__traceback__)[-1]
+        self._error(f"{type(exc).__name__} in step: {exc} ({tb.filename.rsplit('/', 1)[-1]}:"
+                    f"{tb.lineno})", current_time)
+        self._failed = True
+        return False
 
     def _validate_inputs(self):
         # The fast check (one compiled pass over all inputs); the search that names the
@@ -257,8 +274,9 @@ class VectorSlave(Fmi2Slave):
     # and turned into a view when its references are consecutive, as the master's are) and cached;
     # the request the host repeats every step is recognised by a list comparison.
     def _selection(self, vrs):
-        """``(view, idx)`` for a request: ``view`` the array view of consecutive references (else
-        None), ``idx`` the index array."""
+        """``(view, idx, packer, offset)`` for a request: ``view`` the array view of consecutive
+        references (else None), ``idx`` the index array, ``packer`` a ``struct.Struct`` that writes
+        the consecutive values at byte ``offset`` of the value array (else None)."""
         key = tuple(vrs)
         sel = self._idx_cache.get(key)
         if sel is None:
@@ -266,26 +284,41 @@ class VectorSlave(Fmi2Slave):
             if idx.size and (idx.min() < 0 or idx.max() >= len(self.vars) or not self._is_real[idx].all()):
                 raise TypeError(f"value references {list(key)} are not all Real variables")
             consecutive = idx.size > 0 and bool((np.diff(idx) == 1).all())
-            sel = (self._r[idx[0]:idx[-1] + 1] if consecutive else None, idx)
+            if consecutive:
+                sel = (self._r[idx[0]:idx[-1] + 1], idx, struct.Struct(f"={idx.size}d"), int(idx[0]) * 8)
+            else:
+                sel = (None, idx, None, 0)
             self._idx_cache[key] = sel
         return sel
 
     def get_real(self, vrs):
-        last_vrs, view, idx = self._last_get
+        last_vrs, view, idx, _ = self._last_get
         if vrs != last_vrs:
-            view, idx = self._selection(vrs)
-            self._last_get = (list(vrs), view, idx)
+            view, idx, _, _ = self._selection(vrs)
+            self._last_get = (list(vrs), view, idx, None)
         return view.tolist() if view is not None else self._r[idx].tolist()
 
     def set_real(self, vrs, values):
-        last_vrs, view, idx = self._last_set
+        last_vrs, packer, offset, idx = self._last_set
         if vrs != last_vrs:
-            view, idx = self._selection(vrs)
-            self._last_set = (list(vrs), view, idx)
-        if view is not None:
-            view[:] = values
-        else:
-            self._r[idx] = values
+            _, idx, packer, offset = self._selection(vrs)
+            self._last_set = (list(vrs), packer, offset, idx)
+        if packer is not None:
+            try:
+                packer.pack_into(self._bytes, offset, *values)
+                return
+            except struct.error:
+                pass  # not a sequence of as many numbers: numpy says why (and raises as before)
+        self._r[idx] = values
+
+    def set_integer(self, vrs, values):
+        # the master sets one Integer input (adcs_count) every step: skip pythonfmu's generic loop
+        if len(vrs) == 1:
+            name = self._int_names.get(vrs[0])
+            if name is not None:
+                setattr(self, name, values[0])
+                return
+        super().set_integer(vrs, values)
 
 
 class EstimatorSlave(VectorSlave):
@@ -351,6 +384,7 @@ class EstimatorSlave(VectorSlave):
         raise NotImplementedError
 
     def start(self):
+        self._fast = None
         self.core = self.make_core()
         # views into the value array, made once (it is never reallocated)
         r = self._r
@@ -363,6 +397,43 @@ class EstimatorSlave(VectorSlave):
         diag = getattr(self, "_diag", None)
         self._diag_out = r[diag] if diag is not None else None
         self._write_outputs()
+        fk = self.core.fmu_kernel() if type(self).check_inputs is VectorSlave.check_inputs else None
+        if fk is not None:
+            kernel, state = fk
+            plan = self._check_plan
+            runs, quats = (plan[0].tolist(), plan[1].tolist()) if plan is not None else ([], [])
+            idx = {"gyro": self.v_omega_gyro.start, "magn": self.v_b_magn.start, "bref": self.v_b_ref.start,
+                   "qadcs": self.v_q_adcs.start, "wadcs": self.v_omega_adcs.start,
+                   "torque": self.v_torque.start if self.v_torque is not None else -1,
+                   "qhat": self.v_q_hat.start, "what": self.v_omega_hat.start,
+                   "diag": diag.start if diag is not None else -1,
+                   "ndiag": diag.stop - diag.start if diag is not None else 0}
+            lay = self.core.fmu_layout(idx, runs, quats)
+            self._fast = (kernel, r, state, lay)
+
+    def reset(self):
+        self._fast = None
+        super().reset()
+
+    _fast = None
+    """``(kernel, value array, core state, layout)`` of the compiled FMU step, or None."""
+
+    def do_step(self, current_time, step_size):
+        fast = self._fast
+        if fast is not None:
+            kernel, r, state, lay = fast
+            try:
+                status = kernel(r, state, lay, self.adcs_count, step_size, QUAT_NORM_TOL)
+            except Exception as exc:
+                self._fast = None
+                return self._step_failed(exc, current_time)
+            if status == 0:
+                return True
+            if status > 0:
+                self.core.fmu_status(status)
+                return True
+            # refused (status < 0), nothing changed: the Python path below finds and names the reason
+        return VectorSlave.do_step(self, current_time, step_size)
 
     def step(self, t, h):
         g, m, b, qa, wa = self._step_inputs

@@ -150,3 +150,64 @@ def test_lct_frame_rotation():
 def test_normalize_rejects_zero():
     with pytest.raises(ValueError):
         at.quat_normalize(np.zeros(4))
+
+
+# -- the allocation-free variants equal the functions above (same arithmetic: exactly equal) -------------
+def test_tuple_and_into_variants_equal_the_allocating_functions(quats):
+    q, p = quats
+    rng = np.random.default_rng(21)
+    a, f = 1.0, 4.0
+    out = np.empty(4)
+    for qi, pi in zip(q[:200], p[:200]):
+        ref = at.quat_mult(qi, pi)
+        assert at.quat_mult_t(*qi, *pi) == tuple(ref)
+        at.quat_mult_into(qi, pi, out)
+        assert np.array_equal(out, ref)
+        alias = qi.copy()
+        at.quat_mult_into(alias, pi, alias)  # out may be an input
+        assert np.array_equal(alias, ref)
+        dp = rng.normal(size=3) * 0.3
+        dq = at.dp_to_dq(dp, a, f)
+        assert at.dp_to_dq_t(*dp, a, f) == tuple(dq)
+        at.dp_to_dq_into(dp, a, f, out)
+        assert np.array_equal(out, dq)
+        at.dp_mult_into(dp, a, f, pi, out)
+        assert np.array_equal(out, at.quat_mult(dq, pi))
+        for e in (qi, -qi):  # both hemispheres of dq4
+            assert at.dq_to_dp_t(*e, a, f) == tuple(at.dq_to_dp(e, a, f))
+            o3 = np.empty(3)
+            at.dq_to_dp_into(e, a, f, o3)
+            assert np.array_equal(o3, at.dq_to_dp(e, a, f))
+        o3 = np.empty(3)
+        at.error_dp_into(qi, pi, a, f, o3)
+        assert np.array_equal(o3, at.dq_to_dp(at.error_quat(qi, pi), a, f))
+        phi = rng.normal(size=3)
+        assert at.rotvec_quat_t(*phi) == tuple(at.quat_from_rotvec(phi))
+        v = rng.normal(size=3)
+        at.rotate_into(qi, v, o3)
+        assert np.array_equal(o3, at.attitude_matrix(qi) @ v) or np.abs(o3 - at.rotate(qi, v)).max() < TOL
+        assert at.rotate_t(*qi, *v) == tuple(o3)
+        u = qi * 1.001
+        at.normalize_into(u)
+        assert np.array_equal(u, qi * 1.001 / math.sqrt((qi * 1.001) @ (qi * 1.001))) or \
+            np.abs(u - qi).max() < 1e-15
+
+
+def test_rotvec_step_is_the_exact_constant_rate_step(quats):
+    """rotvec_step_t/_into: the step of q_dot = 1/2 Xi(q) w for constant w, as quat_propagate
+    (the 4x4 Omega_bar matrix) and as scipy composes it; unit norm; zero rate is the identity."""
+    q, _ = quats
+    rng = np.random.default_rng(22)
+    out = np.empty(4)
+    for qi in q[:200]:
+        w = rng.normal(size=3) * 0.5
+        dt = 0.005 * rng.uniform(0.5, 200.0)
+        at.rotvec_step_into(w, dt, qi, out)
+        assert np.array_equal(np.array(at.rotvec_step_t(*w, dt, *qi)), out)
+        assert same_rotation(out, at.quat_propagate(qi, w, dt), 1e-13)
+        # scipy: body rate w rotates the frame, A(t + dt) = exp(-[w dt x]) A(t)
+        ref = (Rotation.from_quat(qi) * Rotation.from_rotvec(w * dt)).as_quat()
+        assert same_rotation(out, ref, 1e-12)
+        assert abs(np.linalg.norm(out) - 1.0) < 1e-15
+    at.rotvec_step_into(np.zeros(3), 0.1, q[0], out)
+    assert np.array_equal(out, q[0] / np.linalg.norm(q[0]))
