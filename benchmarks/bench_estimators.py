@@ -8,7 +8,14 @@ simulated sensors' noise and 1 Hz ADCS updates):
 
 - ``core``: ``EstimatorCore.step`` of each estimator (the Python wrapper plus, for the filters,
   one numba kernel call);
-- ``kernel``: the filters' numba step kernel called directly;
+- ``kernel``: the filters' compiled step (``usque_step``/``usquesd_step``) called directly from Python;
+- ``kernel_compiled``: the filters' compiled FMU step (input check, step, outputs) called from a
+  compiled loop: the arithmetic alone, without the Python->numba dispatch;
+- ``fmu_python``: each FMU slave class instantiated in this process and driven by calling its
+  methods as pythonfmu does: ``set_real`` of all Real inputs, ``set_integer`` (``adcs_count``),
+  ``do_step``, ``get_real`` of all outputs; per call and in total, and ``python_side`` = total
+  minus the core's arithmetic (``kernel_compiled`` for the filters, the ``core`` step for the
+  estimators without a compiled FMU step);
 - ``fmu``: each FMU through fmpy's ``FMU2Slave``: one ``setReal`` of all Real inputs, one
   ``setInteger`` (``adcs_count``), ``doStep``, one ``getReal`` of all outputs;
 - ``filterpy``: ``filterpy.kalman.UnscentedKalmanFilter`` (dim_x = 6, dim_z = 3, Julier sigma
@@ -23,6 +30,9 @@ simulated sensors' noise and 1 Hz ADCS updates):
   The two filters share kernels (``unscented.py``, ``lct_common``): the second compiles less.
 
 Targets (issue 4): USQUE core step <= 50 us and <= 1/5 of filterpy's step; USQUESD <= 3 x USQUE.
+Targets (speed): USQUE core <= 8 us, USQUESD core <= 12 us, Python side of an estimator FMU step
+(set + do_step + get, without the core) <= 3 us. Each figure is the best of a few repeats; on a
+shared machine they still vary by tens of per cent from run to run.
 """
 
 from __future__ import annotations
@@ -50,6 +60,7 @@ from estimator_src.synthetic import rigid_body_truth, sensors  # noqa: E402
 from estimator_src.tuning import CONSISTENT, GYRO_SIGMA_SAMPLE, MAGN_SIGMA, NOMINAL, usque_tuning  # noqa: E402
 from estimator_src.usque import Usque, usque_step  # noqa: E402
 from estimator_src.usquesd import Usquesd, usquesd_step  # noqa: E402
+from lct_common.jit import njit  # noqa: E402
 
 DT = 0.005
 RESULTS = ROOT / "benchmarks" / "results" / "bench_estimators.json"
@@ -85,31 +96,113 @@ def time_core(make, s, n, repeat=3):
 
 
 def time_kernels(s, n, repeat=3):
+    """The filters' compiled core step (``EstimatorCore.step`` without the Python method) from Python."""
     out = {}
-    c = Usque(tuning=CONSISTENT, regime=NOMINAL)
-    c.step(DT, s.omega_gyro_L[0], s.b_magn_L[0], s.b_ref_N[0], s.q_adcs[0], s.omega_adcs[0], 1, s.torque_B[0])
-    t = c.tun
-    y = s.b_magn_L * np.array([-1.0, -1.0, 1.0])
+    rows = [(s.omega_gyro_L[k], s.b_magn_L[k], s.b_ref_N[k], s.q_adcs[k], s.omega_adcs[k], int(s.adcs_count[k]),
+             s.torque_B[k]) for k in range(n)]
     best = math.inf
     for _ in range(repeat):
+        st = Usque(tuning=CONSISTENT, regime=NOMINAL)._st
         t0 = time.perf_counter()
-        for k in range(n):
-            usque_step(DT, s.omega_gyro_L[k], y[k], s.b_ref_N[k], t.sigma_v, t.sigma_u, t.sigma_magn, c.q_ref, c.x,
-                       c.P, c.chi, c.qs, c.s, c._l, c._tmp)
+        for g, m, b, qa, _wa, c, _tq in rows:
+            usque_step(st, DT, g, m, b, qa, c)
         best = min(best, (time.perf_counter() - t0) / n)
     out["EstimatorUsque"] = best
-    d = Usquesd(tuning=CONSISTENT, regime=NOMINAL)
-    d.step(DT, s.omega_gyro_L[0], s.b_magn_L[0], s.b_ref_N[0], s.q_adcs[0], s.omega_adcs[0], 1, s.torque_B[0])
-    u = d.tun
-    w = s.omega_gyro_L * np.array([-1.0, -1.0, 1.0])
     best = math.inf
     for _ in range(repeat):
+        st = Usquesd(tuning=CONSISTENT, regime=NOMINAL)._st
         t0 = time.perf_counter()
-        for k in range(n):
-            usquesd_step(DT, w[k], y[k], s.b_ref_N[k], s.torque_B[k], d.inertia, u.sigma_Q_dp, u.sigma_Q_omega,
-                         u.sigma_gyro, u.sigma_magn, False, d.q_ref, d.x, d.P, d.chi, d.qs, d.s, d._l, d._tmp)
+        for g, m, b, qa, wa, c, tq in rows:
+            usquesd_step(st, DT, g, m, b, qa, wa, c, tq)
         best = min(best, (time.perf_counter() - t0) / n)
     out["EstimatorUsquesd"] = best
+    return out
+
+
+# -- the FMU slaves called as pythonfmu calls them ----------------------------------------------------------
+_SLAVES = {"EstimatorDiscretization": "estimator_discretization_fmu", "EstimatorExtrapolation":
+           "estimator_extrapolation_fmu", "EstimatorPropagation": "estimator_propagation_fmu",
+           "EstimatorUsque": "estimator_usque_fmu", "EstimatorUsquesd": "estimator_usquesd_fmu"}
+
+
+@njit
+def _fmu_kernel_loop(kernel, r, st, lay, vals, vin, counts, h, tol):
+    """The compiled FMU step over all samples, from compiled code (no dispatch): the inputs written into
+    the value array as set_real would, then one step."""
+    for k in range(vals.shape[0]):
+        for j in range(vin.shape[0]):
+            r[vin[j]] = vals[k, j]
+        kernel(r, st, lay, counts[k], h, tol)
+
+
+def _new_slave(cls):
+    sl = cls(instance_name="bench")
+    sl.enter_initialization_mode()
+    sl.exit_initialization_mode()
+    vr = {v.name: v.value_reference for v in sl.vars.values()}
+    names = [f"{b}[{i}]" for b, m in (("omega_gyro", 3), ("b_magn", 3), ("b_ref", 3), ("q_adcs", 4),
+                                      ("omega_adcs", 3), ("torque", 3)) for i in range(1, m + 1)]
+    vin = [vr[x] for x in names if x in vr]
+    vout = [v.value_reference for v in sl.vars.values() if v.causality.name == "output" and type(v).__name__ == "Real"]
+    return sl, vin, vout, [vr["adcs_count"]]
+
+
+def time_fmu_python(s, n, core_times, repeat=3):
+    """Per-call cost of each FMU slave's set_real / set_integer / do_step / get_real (see the docstring)."""
+    import importlib
+
+    from lct_common.fmu_adapter import QUAT_NORM_TOL
+
+    out = {}
+    for name, mod in _SLAVES.items():
+        cls = getattr(importlib.import_module(f"estimator_src.fmu.{mod}"), name)
+        best = {}
+        for _ in range(repeat):
+            sl, vin, vout, vc = _new_slave(cls)
+            cols = [s.omega_gyro_L, s.b_magn_L, s.b_ref_N, s.q_adcs, s.omega_adcs] + \
+                ([s.torque_B] if len(vin) == 19 else [])
+            vals_a = np.ascontiguousarray(np.concatenate(cols, axis=1)[:n])
+            vals = vals_a.tolist()
+            counts = [[int(c)] for c in s.adcs_count[:n]]
+            sr, si, ds, gr = sl.set_real, sl.set_integer, sl.do_step, sl.get_real
+            t0 = time.perf_counter()
+            for k in range(n):
+                sr(vin, vals[k])
+                si(vc, counts[k])
+                ds(k * DT, DT)
+                gr(vout)
+            t1 = time.perf_counter()
+            for k in range(n):
+                sr(vin, vals[k])
+            t2 = time.perf_counter()
+            for k in range(n):
+                si(vc, counts[k])
+            t3 = time.perf_counter()
+            for _ in range(n):
+                gr(vout)
+            t4 = time.perf_counter()
+            res = {"total": (t1 - t0) / n, "set_real": (t2 - t1) / n, "set_integer": (t3 - t2) / n,
+                   "get_real": (t4 - t3) / n}
+            res["do_step"] = res["total"] - res["set_real"] - res["set_integer"] - res["get_real"]
+            if sl._fast is not None:
+                rest = (vals_a, np.array(vin, dtype=np.int64), np.array([c[0] for c in counts], dtype=np.int64),
+                        DT, QUAT_NORM_TOL)
+                _fmu_kernel_loop(*_new_slave(cls)[0]._fast, vals_a[:2], rest[1], rest[2][:2], DT, QUAT_NORM_TOL)
+                fast = _new_slave(cls)[0]._fast  # a fresh instance: the same work as the timed slave
+                t0 = time.perf_counter()
+                _fmu_kernel_loop(*fast, *rest)
+                res["core"] = (time.perf_counter() - t0) / n
+                res["core_is"] = "compiled FMU step from a compiled loop"
+            else:
+                res["core"] = core_times[name]
+                res["core_is"] = "EstimatorCore.step from Python"
+            res["python_side"] = res["total"] - res["core"]
+            for key, v in res.items():
+                if isinstance(v, float):
+                    best[key] = min(best.get(key, math.inf), v)
+                else:
+                    best[key] = v
+        out[name] = best
     return out
 
 
@@ -330,6 +423,8 @@ def main(argv=None):
            "steps": n, "unit": "s per step"}
     res["core"] = {name: time_core(make, s, n) for name, make in cores().items()}
     res["kernel"] = time_kernels(s, n)
+    res["fmu_python"] = time_fmu_python(s, n, res["core"])
+    res["kernel_compiled"] = {k: v["core"] for k, v in res["fmu_python"].items() if v["core_is"].startswith("comp")}
     res["filterpy_ukf"] = time_core(FilterpyUsque, s, min(n, 2000), repeat=2)
     if not args.no_fmu:
         from orchestrator.build import build_all
@@ -342,7 +437,12 @@ def main(argv=None):
                 res["fmu_first_step_fresh_process"][name] = time_fmu_first_step_fresh_process(paths[name])
     res["numba_first_call"] = time_numba_first_call()
     us, sd, fp = res["core"]["EstimatorUsque"], res["core"]["EstimatorUsquesd"], res["filterpy_ukf"]
+    py_side = max(v["python_side"] for v in res["fmu_python"].values())
     res["targets"] = {
+        "usque_core_le_8us": us <= 8e-6,
+        "usquesd_core_le_12us": sd <= 12e-6,
+        "fmu_python_side_le_3us": py_side <= 3e-6,
+        "fmu_python_side_worst": py_side,
         "usque_core_le_50us": us <= 50e-6,
         "usque_core_le_filterpy_over_5": us <= fp / 5.0,
         "usquesd_le_3x_usque": sd <= 3.0 * us,
@@ -359,6 +459,13 @@ def main(argv=None):
             line += f"   FMU via fmpy {res['fmu'][name] * 1e6:8.2f} us"
         print(line)
     print(f"  {'filterpy UKF (USQUE work)':26s} core {fp * 1e6:8.2f} us")
+    print("  FMU slave methods called directly (pythonfmu's calls), us per step:")
+    for name, v in res["fmu_python"].items():
+        print(f"    {name:26s} set_real {v['set_real'] * 1e6:5.2f}  set_integer {v['set_integer'] * 1e6:5.2f}  "
+              f"do_step {v['do_step'] * 1e6:6.2f}  get_real {v['get_real'] * 1e6:5.2f}  total {v['total'] * 1e6:6.2f}"
+              f"  - core {v['core'] * 1e6:6.2f} = Python side {v['python_side'] * 1e6:5.2f}")
+    print(f"  USQUE core <= 8 us: {us <= 8e-6}; USQUESD core <= 12 us: {sd <= 12e-6}; "
+          f"worst FMU Python side {py_side * 1e6:.2f} us <= 3 us: {py_side <= 3e-6}")
     print(f"  USQUE / filterpy = {us / fp:.3f} (target <= 0.2); USQUESD / USQUE = {sd / us:.2f} (target <= 3); "
           f"USQUE <= 50 us: {us <= 50e-6}; paper's MATLAB USQUE: 125 us")
     for cls, r in res["numba_first_call"].items():

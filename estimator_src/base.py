@@ -78,6 +78,28 @@ def fmu_write_outputs(r, lay, q_hat, omega_hat, diag):
         r[o + i] = diag[i]
 
 
+# -- the state buffer of the simple cores (discretization, propagation) --------------------------------
+SQ_HAT, SW_HAT, S_STARTED, S_LAST_COUNT, S_N_UPDATES, S_RESET = 0, 4, 7, 8, 9, 10
+SIMPLE_SIZE = 11
+"""Slots: q_hat (4), omega_hat (3), started flag, last adcs_count, number of updates, reset flag."""
+
+
+@njit
+def update_due(st, count):
+    """The ADCS-update detection of :meth:`EstimatorCore.step` on a simple state buffer: True when the
+    core must take the update now (first step with ``count > 0``, or a changed count, and ``reset``)."""
+    reset = st[S_RESET] != 0.0
+    if st[S_STARTED] == 0.0:
+        st[S_STARTED] = 1.0
+        st[S_LAST_COUNT] = count
+        return reset and count > 0
+    if count != st[S_LAST_COUNT]:
+        st[S_LAST_COUNT] = count
+        st[S_N_UPDATES] += 1.0
+        return reset
+    return False
+
+
 class EstimatorCore:
     """Base class of the estimator cores.
 
@@ -131,3 +153,54 @@ class EstimatorCore:
 
     def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
         """Default: hold the estimate (discretization)."""
+
+
+class SimpleState:
+    """The Python face of a simple core's state buffer ``self._st`` (:data:`SIMPLE_SIZE` values): the
+    attributes ``q_hat``, ``omega_hat``, ``last_count``, ``n_updates`` and ``reset`` read and write it,
+    so the core's compiled step sees them. Mixed in before :class:`EstimatorCore`."""
+
+    def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0)):
+        self._st = np.zeros(SIMPLE_SIZE)
+        super().__init__(reset, q0)
+
+    @property
+    def q_hat(self):
+        return self._st[SQ_HAT:SQ_HAT + 4]
+
+    @q_hat.setter
+    def q_hat(self, value):
+        self._st[SQ_HAT:SQ_HAT + 4] = value
+
+    @property
+    def omega_hat(self):
+        return self._st[SW_HAT:SW_HAT + 3]
+
+    @omega_hat.setter
+    def omega_hat(self, value):
+        self._st[SW_HAT:SW_HAT + 3] = value
+
+    @property
+    def last_count(self):
+        return int(self._st[S_LAST_COUNT]) if self._st[S_STARTED] != 0.0 else None
+
+    @last_count.setter
+    def last_count(self, value):
+        self._st[S_STARTED] = 0.0 if value is None else 1.0
+        self._st[S_LAST_COUNT] = 0.0 if value is None else float(value)
+
+    @property
+    def n_updates(self):
+        return int(self._st[S_N_UPDATES])
+
+    @n_updates.setter
+    def n_updates(self, value):
+        self._st[S_N_UPDATES] = value
+
+    @property
+    def reset(self):
+        return bool(self._st[S_RESET])
+
+    @reset.setter
+    def reset(self, value):
+        self._st[S_RESET] = 1.0 if value else 0.0

@@ -10,12 +10,53 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator_src.base import EstimatorCore
+from estimator_src.base import (
+    FMU_BAD_INPUT,
+    L_QADCS,
+    L_WADCS,
+    SQ_HAT,
+    SW_HAT,
+    EstimatorCore,
+    SimpleState,
+    fmu_inputs_ok,
+    fmu_write_outputs,
+    update_due,
+)
+from lct_common.jit import njit
 
 
-class Discretization(EstimatorCore):
+@njit
+def discretization_step(st, q_adcs, omega_adcs, count):
+    """``EstimatorCore.step`` compiled on the state buffer (``estimator_src.base.SimpleState``)."""
+    if update_due(st, count):
+        for i in range(4):
+            st[SQ_HAT + i] = q_adcs[i]
+        for i in range(3):
+            st[SW_HAT + i] = omega_adcs[i]
+    return 0
+
+
+@njit
+def discretization_fmu_step(r, st, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``)."""
+    if not fmu_inputs_ok(r, lay, h, tol):
+        return FMU_BAD_INPUT
+    qa, wa = lay[L_QADCS], lay[L_WADCS]
+    discretization_step(st, r[qa:qa + 4], r[wa:wa + 3], count)
+    fmu_write_outputs(r, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0])
+    return 0
+
+
+class Discretization(SimpleState, EstimatorCore):
     """Zero-order hold of the ADCS telemetry. With ``reset=False`` it holds ``q0`` forever."""
 
     def on_update(self, q_adcs, omega_adcs):
-        self.q_hat = np.array(q_adcs, dtype=float)
-        self.omega_hat = np.array(omega_adcs, dtype=float)
+        self.q_hat = np.asarray(q_adcs, dtype=float)
+        self.omega_hat = np.asarray(omega_adcs, dtype=float)
+
+    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
+        """``EstimatorCore.step`` in one compiled call (:func:`discretization_step`)."""
+        discretization_step(self._st, q_adcs, omega_adcs, int(adcs_count))
+
+    def fmu_kernel(self):
+        return discretization_fmu_step, self._st

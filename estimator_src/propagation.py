@@ -17,8 +17,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator_src.base import EstimatorCore
-from lct_common.attitude import R_LCT_B, quat_propagate
+from estimator_src.base import (
+    FMU_BAD_INPUT,
+    L_GYRO,
+    L_QADCS,
+    SQ_HAT,
+    SW_HAT,
+    EstimatorCore,
+    SimpleState,
+    fmu_inputs_ok,
+    fmu_write_outputs,
+    update_due,
+)
+from lct_common.attitude import R_LCT_B, quat_propagate, quat_propagate_t
 from lct_common.jit import njit
 
 
@@ -34,12 +45,44 @@ def propagate_gyro(q, omega_gyro_L, h, omega_B):
     return quat_propagate(q, omega_B, h)
 
 
-class Propagation(EstimatorCore):
+@njit
+def propagation_step(st, h, omega_gyro_L, q_adcs, count):
+    """``EstimatorCore.step`` compiled on the state buffer (``estimator_src.base.SimpleState``): take
+    an ADCS update, then the step of :func:`propagate_gyro` (``R_B<-LCT = diag(-1, -1, 1)``, Eq. 1),
+    with no array allocation."""
+    if update_due(st, count):
+        for i in range(4):
+            st[SQ_HAT + i] = q_adcs[i]
+    w0, w1, w2 = -omega_gyro_L[0], -omega_gyro_L[1], omega_gyro_L[2]
+    st[SW_HAT], st[SW_HAT + 1], st[SW_HAT + 2] = w0, w1, w2
+    st[SQ_HAT], st[SQ_HAT + 1], st[SQ_HAT + 2], st[SQ_HAT + 3] = quat_propagate_t(
+        st[SQ_HAT], st[SQ_HAT + 1], st[SQ_HAT + 2], st[SQ_HAT + 3], w0, w1, w2, h)
+    return 0
+
+
+@njit
+def propagation_fmu_step(r, st, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``)."""
+    if not fmu_inputs_ok(r, lay, h, tol):
+        return FMU_BAD_INPUT
+    g, qa = lay[L_GYRO], lay[L_QADCS]
+    propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count)
+    fmu_write_outputs(r, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0])
+    return 0
+
+
+class Propagation(SimpleState, EstimatorCore):
     """Gyro propagation of the last ADCS attitude (see the module docstring)."""
 
     def on_update(self, q_adcs, omega_adcs):
-        self.q_hat = np.array(q_adcs, dtype=float)
+        self.q_hat = np.asarray(q_adcs, dtype=float)
+
+    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
+        """``EstimatorCore.step`` in one compiled call (:func:`propagation_step`)."""
+        propagation_step(self._st, h, omega_gyro_L, q_adcs, int(adcs_count))
 
     def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        self.omega_hat = np.empty(3)
-        self.q_hat = propagate_gyro(self.q_hat, np.asarray(omega_gyro_L, dtype=float), h, self.omega_hat)
+        self.q_hat = propagate_gyro(self.q_hat.copy(), np.asarray(omega_gyro_L, dtype=float), h, self.omega_hat)
+
+    def fmu_kernel(self):
+        return propagation_fmu_step, self._st

@@ -444,3 +444,23 @@ def rotvec_step_into(w, dt, q, out):
 def rotate_into(q, v_n, out):
     """``out = A(q) v_n`` (:func:`rotate_t`) with no temporary array."""
     out[0], out[1], out[2] = rotate_t(q[0], q[1], q[2], q[3], v_n[0], v_n[1], v_n[2])
+
+
+@njit
+def quat_propagate_t(q1, q2, q3, q4, w0, w1, w2, dt):
+    """:func:`quat_propagate` on components (``Omega_bar(w) q``, renormalised), as a 4-tuple: the same
+    matrix entries, the products summed by hand (the matrix version's BLAS sums may round differently
+    in the last bit)."""
+    wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    half = 0.5 * wn * dt
+    c = math.cos(half)
+    if half > 1e-8:
+        s = math.sin(half) / wn
+    else:
+        s = 0.5 * dt * (1.0 - half * half / 6.0)
+    p0, p1, p2 = s * w0, s * w1, s * w2
+    n1 = c * q1 + p2 * q2 - p1 * q3 + p0 * q4
+    n2 = -p2 * q1 + c * q2 + p0 * q3 + p1 * q4
+    n3 = p1 * q1 - p0 * q2 + c * q3 + p2 * q4
+    n4 = -p0 * q1 - p1 * q2 - p2 * q3 + c * q4
+    return normalize_t(n1, n2, n3, n4)
