@@ -211,3 +211,17 @@ def test_rotvec_step_is_the_exact_constant_rate_step(quats):
         assert abs(np.linalg.norm(out) - 1.0) < 1e-15
     at.rotvec_step_into(np.zeros(3), 0.1, q[0], out)
     assert np.array_equal(out, q[0] / np.linalg.norm(q[0]))
+
+
+def test_quat_propagate_t_equals_the_matrix_step(quats):
+    """quat_propagate_t: Omega_bar(w) q summed by hand, against quat_propagate (the 4x4 matrix times
+    q through numpy) and scipy's composition; including the small-angle branch."""
+    q, _ = quats
+    rng = np.random.default_rng(23)
+    for qi in q[:200]:
+        for scale in (0.5, 1e-9):
+            w = rng.normal(size=3) * scale
+            out = np.array(at.quat_propagate_t(*qi, *w, 0.005))
+            assert np.abs(out - at.quat_propagate(qi, w, 0.005)).max() < 1e-15
+            ref = (Rotation.from_quat(qi) * Rotation.from_rotvec(w * 0.005)).as_quat()
+            assert same_rotation(out, ref, 1e-13)
