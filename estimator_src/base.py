@@ -160,8 +160,11 @@ class SimpleState:
     attributes ``q_hat``, ``omega_hat``, ``last_count``, ``n_updates`` and ``reset`` read and write it,
     so the core's compiled step sees them. Mixed in before :class:`EstimatorCore`."""
 
+    _ST_SIZE = SIMPLE_SIZE
+    """Length of the buffer (a core may keep more state after the shared slots)."""
+
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0)):
-        self._st = np.zeros(SIMPLE_SIZE)
+        self._st = np.zeros(self._ST_SIZE)
         super().__init__(reset, q0)
 
     @property

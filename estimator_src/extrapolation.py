@@ -32,20 +32,48 @@ import math
 
 import numpy as np
 
-from estimator_src.base import EstimatorCore
-from lct_common.attitude import align_hemisphere, error_quat, quat_from_rotvec, quat_mult, quat_normalize
+from estimator_src.base import (
+    FMU_BAD_INPUT,
+    L_QADCS,
+    L_WADCS,
+    SIMPLE_SIZE,
+    SQ_HAT,
+    SW_HAT,
+    EstimatorCore,
+    SimpleState,
+    fmu_inputs_ok,
+    fmu_write_outputs,
+    update_due,
+)
+from lct_common.attitude import quat_from_rotvec, quat_mult, quat_mult_t, quat_normalize, rotvec_quat_t
 from lct_common.jit import njit
 
 LINEAR, GEODESIC = 0, 1
 
+# the state after the shared slots of estimator_src.base.SimpleState
+X_QK, X_QKM1, X_HAVE_KM1, X_INTERVAL, X_ELAPSED, X_PHI, X_N_USED, X_METHOD = (
+    SIMPLE_SIZE, SIMPLE_SIZE + 4, SIMPLE_SIZE + 8, SIMPLE_SIZE + 9, SIMPLE_SIZE + 10, SIMPLE_SIZE + 11,
+    SIMPLE_SIZE + 14, SIMPLE_SIZE + 15)
+"""Slots: q_k (4), q_{k-1} (4), whether q_{k-1} exists, t_k - t_{k-1} (s), t - t_k (s), phi (3, rad), the
+number of updates used, the method."""
+X_SIZE = SIMPLE_SIZE + 16
+
 
 def rotvec_of(dq: np.ndarray) -> np.ndarray:
     """Rotation vector ``phi`` with ``quat_from_rotvec(phi) = +-dq`` (shorter rotation)."""
-    d = dq if dq[3] >= 0.0 else -dq
-    nv = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+    return np.array(rotvec_of_t(dq[0], dq[1], dq[2], dq[3]))
+
+
+@njit
+def rotvec_of_t(d0, d1, d2, d3):
+    """:func:`rotvec_of` on components, as a 3-tuple."""
+    if d3 < 0.0:
+        d0, d1, d2, d3 = -d0, -d1, -d2, -d3
+    nv = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     if nv < 1e-15:
-        return 2.0 * d[:3].copy()
-    return (2.0 * math.atan2(nv, d[3]) / nv) * d[:3]
+        return 2.0 * d0, 2.0 * d1, 2.0 * d2
+    k = 2.0 * math.atan2(nv, d3) / nv
+    return k * d0, k * d1, k * d2
 
 
 @njit
@@ -56,37 +84,129 @@ def extrapolate(method, s, q_k, q_km1, phi):
     return quat_mult(quat_from_rotvec(s * phi), q_k)
 
 
-class Extrapolation(EstimatorCore):
-    """Extrapolation from the two most recent ADCS updates (see the module docstring)."""
+@njit
+def extrapolation_on_update(st, q_adcs, omega_adcs):
+    """An ADCS update (module docstring) on the state buffer."""
+    if st[X_N_USED] > 0.0:
+        # q_{k-1}: the previous update in the hemisphere of the new one (align_hemisphere)
+        dot = 0.0
+        for i in range(4):
+            dot += st[X_QK + i] * q_adcs[i]
+        sign = -1.0 if dot < 0.0 else 1.0
+        for i in range(4):
+            st[X_QKM1 + i] = sign * st[X_QK + i]
+        st[X_HAVE_KM1] = 1.0
+        st[X_INTERVAL] = st[X_ELAPSED]
+        # phi of dq = q_k (x) q_{k-1}^-1 (error_quat)
+        e0, e1, e2, e3 = quat_mult_t(q_adcs[0], q_adcs[1], q_adcs[2], q_adcs[3],
+                                     -st[X_QKM1], -st[X_QKM1 + 1], -st[X_QKM1 + 2], st[X_QKM1 + 3])
+        st[X_PHI], st[X_PHI + 1], st[X_PHI + 2] = rotvec_of_t(e0, e1, e2, e3)
+    st[X_N_USED] += 1.0
+    for i in range(4):
+        st[X_QK + i] = q_adcs[i]
+        st[SQ_HAT + i] = q_adcs[i]
+    st[X_ELAPSED] = 0.0
+    interval = st[X_INTERVAL]
+    for i in range(3):
+        st[SW_HAT + i] = st[X_PHI + i] / interval if st[X_HAVE_KM1] != 0.0 and interval > 0.0 else omega_adcs[i]
+
+
+@njit
+def extrapolation_step(st, h, q_adcs, omega_adcs, count):
+    """``EstimatorCore.step`` compiled on the state buffer: take an ADCS update, then extrapolate to
+    ``t + h`` (:func:`extrapolation_advance`)."""
+    if update_due(st, count):
+        extrapolation_on_update(st, q_adcs, omega_adcs)
+    return extrapolation_advance(st, h)
+
+
+@njit
+def extrapolation_advance(st, h):
+    """``q_hat`` at ``t + h`` (:func:`extrapolate`, written without arrays); held until two updates."""
+    st[X_ELAPSED] += h
+    interval = st[X_INTERVAL]
+    if st[X_HAVE_KM1] == 0.0 or not interval > 0.0:
+        return 0
+    s = st[X_ELAPSED] / interval
+    if st[X_METHOD] == LINEAR:
+        q1 = st[X_QK] + s * (st[X_QK] - st[X_QKM1])
+        q2 = st[X_QK + 1] + s * (st[X_QK + 1] - st[X_QKM1 + 1])
+        q3 = st[X_QK + 2] + s * (st[X_QK + 2] - st[X_QKM1 + 2])
+        q4 = st[X_QK + 3] + s * (st[X_QK + 3] - st[X_QKM1 + 3])
+        n = math.sqrt(q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4)
+        if not (n > 0.0) or not math.isfinite(n):
+            raise ValueError("quaternion with zero or non-finite norm")
+        st[SQ_HAT], st[SQ_HAT + 1], st[SQ_HAT + 2], st[SQ_HAT + 3] = q1 / n, q2 / n, q3 / n, q4 / n
+    else:
+        r1, r2, r3, r4 = rotvec_quat_t(s * st[X_PHI], s * st[X_PHI + 1], s * st[X_PHI + 2])
+        st[SQ_HAT], st[SQ_HAT + 1], st[SQ_HAT + 2], st[SQ_HAT + 3] = quat_mult_t(
+            r1, r2, r3, r4, st[X_QK], st[X_QK + 1], st[X_QK + 2], st[X_QK + 3])
+    return 0
+
+
+@njit
+def extrapolation_fmu_step(r, st, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``)."""
+    if not fmu_inputs_ok(r, lay, h, tol):
+        return FMU_BAD_INPUT
+    qa, wa = lay[L_QADCS], lay[L_WADCS]
+    extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count)
+    fmu_write_outputs(r, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0])
+    return 0
+
+
+class Extrapolation(SimpleState, EstimatorCore):
+    """Extrapolation from the two most recent ADCS updates (see the module docstring). The state
+    lives in a buffer (``estimator_src.base.SimpleState`` and the ``X_*`` slots); a step is one
+    compiled call (:func:`extrapolation_step`)."""
+
+    _ST_SIZE = X_SIZE
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), method: int = LINEAR):
         super().__init__(reset, q0)
         if int(method) not in (LINEAR, GEODESIC):
             raise ValueError(f"method must be 0 (linear) or 1 (geodesic), got {method}")
         self.method = int(method)
-        self.q_k = self.q_hat.copy()
-        self.q_km1: np.ndarray | None = None
-        self.interval = 0.0  # t_k - t_{k-1}, s (sum of the steps between the two updates)
-        self.elapsed = 0.0  # t - t_k, s
-        self.phi = np.zeros(3)  # rotation vector from q_{k-1} to q_k, rad
-        self.n_updates_used = 0
+        self._st[X_METHOD] = self.method
+        self._st[X_QK:X_QK + 4] = self.q_hat
+
+    @property
+    def q_k(self) -> np.ndarray:
+        return self._st[X_QK:X_QK + 4]
+
+    @property
+    def q_km1(self) -> np.ndarray | None:
+        return self._st[X_QKM1:X_QKM1 + 4] if self._st[X_HAVE_KM1] else None
+
+    @property
+    def interval(self) -> float:
+        """``t_k - t_{k-1}``, s (sum of the steps between the two updates)."""
+        return float(self._st[X_INTERVAL])
+
+    @property
+    def elapsed(self) -> float:
+        """``t - t_k``, s."""
+        return float(self._st[X_ELAPSED])
+
+    @property
+    def phi(self) -> np.ndarray:
+        """Rotation vector from ``q_{k-1}`` to ``q_k``, rad."""
+        return self._st[X_PHI:X_PHI + 3]
+
+    @property
+    def n_updates_used(self) -> int:
+        return int(self._st[X_N_USED])
 
     def on_update(self, q_adcs, omega_adcs):
-        q_new = np.array(q_adcs, dtype=float)
-        if self.n_updates_used > 0:
-            self.q_km1 = align_hemisphere(self.q_k, q_new)
-            self.interval = self.elapsed
-            self.phi = rotvec_of(error_quat(q_new, self.q_km1))
-        self.n_updates_used += 1
-        self.q_k = q_new
-        self.elapsed = 0.0
-        self.q_hat = q_new.copy()
-        self.omega_hat = np.array(omega_adcs, dtype=float)
-        if self.q_km1 is not None and self.interval > 0.0:
-            self.omega_hat = self.phi / self.interval
+        extrapolation_on_update(self._st, np.asarray(q_adcs, dtype=float), np.asarray(omega_adcs, dtype=float))
+
+    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
+        """``EstimatorCore.step`` in one compiled call (:func:`extrapolation_step`)."""
+        extrapolation_step(self._st, h, q_adcs, omega_adcs, int(adcs_count))
 
     def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        self.elapsed += h
-        if self.q_km1 is None or not self.interval > 0.0:
-            return
-        self.q_hat = extrapolate(self.method, self.elapsed / self.interval, self.q_k, self.q_km1, self.phi)
+        extrapolation_advance(self._st, h)
+
+    def fmu_kernel(self):
+        return extrapolation_fmu_step, self._st
+

@@ -17,6 +17,7 @@ from lct_common.fmu_adapter import VectorSlave
 DT = 0.005
 N = 600
 MODS = {"EstimatorDiscretization": "estimator_discretization_fmu", "EstimatorPropagation": "estimator_propagation_fmu",
+        "EstimatorExtrapolation": "estimator_extrapolation_fmu",
         "EstimatorUsque": "estimator_usque_fmu", "EstimatorUsquesd": "estimator_usquesd_fmu"}
 
 
