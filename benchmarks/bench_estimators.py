@@ -125,10 +125,11 @@ _SLAVES = {"EstimatorDiscretization": "estimator_discretization_fmu", "Estimator
            "EstimatorUsque": "estimator_usque_fmu", "EstimatorUsquesd": "estimator_usquesd_fmu"}
 
 
-@njit
+@njit(cache=False)
 def _fmu_kernel_loop(kernel, r, st, lay, vals, vin, counts, h, tol):
     """The compiled FMU step over all samples, from compiled code (no dispatch): the inputs written into
-    the value array as set_real would, then one step."""
+    the value array as set_real would, then one step. Not cached: the cache key of a benchmark kernel
+    does not cover the estimator code it inlines."""
     for k in range(vals.shape[0]):
         for j in range(vin.shape[0]):
             r[vin[j]] = vals[k, j]

@@ -34,46 +34,48 @@ W_SIGMA = np.full(N_SIGMA, 0.5 / (N + LAMBDA))
 W_SIGMA[0] = LAMBDA / (N + LAMBDA)
 """Sigma-point weights (the values of :func:`weights`), a compile-time constant in the kernels."""
 
-# -- the filters' state buffer: one float64 array, these slots (offset, size) --------------------------
-_SIZES = (("q_ref", 4), ("x", N), ("p", N * N), ("chi", N_SIGMA * N), ("qs", N_SIGMA * 4), ("s", 8),
-          ("l", N * N), ("tmp", N * N), ("q_hat", 4), ("omega_hat", 3), ("zs", N_SIGMA * 6), ("wk", 4 * 36 + 12),
-          ("z", 6), ("r_diag", 6), ("v3", 10 * 3), ("diag", 6), ("par", 16))
-SLOT = {}
-_o = 0
-for _name, _n in _SIZES:
-    SLOT[_name] = (_o, _n)
-    _o += _n
-ST_SIZE = _o
-"""Length of a filter's state buffer."""
-O_QREF, O_X, O_P, O_CHI, O_QS, O_S, O_L, O_TMP, O_QHAT, O_WHAT, O_ZS, O_WK, O_Z, O_RD, O_V3, O_DIAG, O_PAR = (
-    SLOT[name][0] for name, _ in _SIZES)
-# the scalar slots ``s``: have-sigma flag, dp_norm, repair and skipped-update counters, the ADCS-update
-# bookkeeping of estimator_src.base.EstimatorCore (started flag, last adcs_count, number of updates), and
-# the repair count at which the next warning is due
-S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED, S_STARTED, S_LAST_COUNT, S_N_UPDATES, S_LOG_AT = range(8)
+# -- the filters' state buffer: one C-contiguous float64 array of ST_COLS = N columns, these blocks of
+# rows. 2-D and full-width, so that a kernel takes every block as a C-contiguous slice, which costs
+# nothing (a reshape of a 1-D buffer calls a helper; a column slice loses the contiguity). ``qs`` uses
+# 4 of its 6 columns.
+_BLOCKS = (("q_ref", 1, 4), ("x", 1, N), ("p", N, N), ("chi", N_SIGMA, N), ("qs", N_SIGMA, 4), ("s", 1, 5),
+           ("cnt", 1, 3), ("l", N, N), ("tmp", N, N), ("q_hat", 1, 4), ("omega_hat", 1, 3), ("zs", N_SIGMA, 6),
+           ("wk", 20, 6), ("z", 1, 6), ("r_diag", 1, 6), ("v3", 1, 6), ("diag", 1, 6), ("par", 1, 6),
+           ("flags", 1, 6))
+ST_COLS = N
+BLOCK = {}
+_r = 0
+for _name, _n, _m in _BLOCKS:
+    BLOCK[_name] = (_r, _n, _m)
+    _r += _n
+ST_ROWS = _r
+"""Shape of a filter's state buffer: (ST_ROWS, ST_COLS)."""
+(R_QREF, R_X, R_P, R_CHI, R_QS, R_S, R_CNT, R_L, R_TMP, R_QHAT, R_WHAT, R_ZS, R_WK, R_Z, R_RD, R_V3, R_DIAG, R_PAR,
+ R_FLAGS) = (BLOCK[name][0] for name, _, _ in _BLOCKS)
+# the scalar slots ``s``: have-sigma flag, dp_norm, repair and skipped-update counters, the repair count at
+# which the next warning is due; ``cnt``: the ADCS-update bookkeeping of estimator_src.base.EstimatorCore
+# (started flag, last adcs_count, number of updates)
+S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED, S_LOG_AT = range(5)
+C_STARTED, C_LAST_COUNT, C_N_UPDATES = range(3)
 
 
 def state_views(st):
-    """Named numpy views of a state buffer ``st`` (the same slots :func:`kernel_views` gives a kernel)."""
+    """Named numpy views of a state buffer ``st`` (the blocks :func:`kernel_views` gives a kernel;
+    one-row blocks as vectors)."""
     v = {}
-    for name, (o, n) in SLOT.items():
-        v[name] = st[o:o + n]
-    for name, shape in (("p", (N, N)), ("chi", (N_SIGMA, N)), ("qs", (N_SIGMA, 4)), ("l", (N, N)),
-                        ("tmp", (N, N)), ("zs", (N_SIGMA, 6))):
-        v[name] = v[name].reshape(shape)
+    for name, (r, n, m) in BLOCK.items():
+        v[name] = st[r, :m] if n == 1 else st[r:r + n, :m]
     return v
 
 
-@njit
+@njit(inline="always")
 def kernel_views(st):
-    """``(q_ref, x, p, chi, qs, s, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par)``: the
-    slots of the state buffer as views (no allocation)."""
-    return (st[O_QREF:O_QREF + 4], st[O_X:O_X + N], st[O_P:O_P + N * N].reshape((N, N)),
-            st[O_CHI:O_CHI + N_SIGMA * N].reshape((N_SIGMA, N)), st[O_QS:O_QS + N_SIGMA * 4].reshape((N_SIGMA, 4)),
-            st[O_S:O_S + 8], st[O_L:O_L + N * N].reshape((N, N)), st[O_TMP:O_TMP + N * N].reshape((N, N)),
-            st[O_QHAT:O_QHAT + 4], st[O_WHAT:O_WHAT + 3], st[O_ZS:O_ZS + N_SIGMA * 6].reshape((N_SIGMA, 6)),
-            st[O_WK:O_WK + 4 * 36 + 12], st[O_Z:O_Z + 6], st[O_RD:O_RD + 6], st[O_V3:O_V3 + 30],
-            st[O_DIAG:O_DIAG + 6], st[O_PAR:O_PAR + 16])
+    """``(q_ref, x, p, chi, qs, s, cnt, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags)``:
+    the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing;
+    ``qs`` with all 6 columns, of which 4 are used)."""
+    return (st[R_QREF], st[R_X], st[R_P:R_P + N], st[R_CHI:R_CHI + N_SIGMA], st[R_QS:R_QS + N_SIGMA], st[R_S],
+            st[R_CNT], st[R_L:R_L + N], st[R_TMP:R_TMP + N], st[R_QHAT], st[R_WHAT], st[R_ZS:R_ZS + N_SIGMA],
+            st[R_WK:R_WK + 20], st[R_Z], st[R_RD], st[R_V3], st[R_DIAG], st[R_PAR], st[R_FLAGS])
 
 
 @njit
@@ -207,81 +209,84 @@ def propagate_quat(q, w_b, h):
 
 @njit
 def measurement_update(chi, x, p, zs, z, r_diag, w):
-    """Unscented update of ``(x, p)`` in place with the sigma-point measurements ``zs`` (13 x m),
-    the measurement ``z`` (m) and a diagonal noise ``r_diag`` (m):
+    """Unscented update of ``(x, p)`` in place with the sigma-point measurements ``zs`` (13 x m,
+    m <= 6), the measurement ``z`` (m) and a diagonal noise ``r_diag`` (m):
     ``K = Pxz Pzz^-1``, ``x += K (z - z_bar)``, ``P -= K Pzz K^T = K Pxz^T``.
     Returns False (and changes nothing) if ``Pzz`` is not positive definite.
     (Allocates its work space; the filters call :func:`measurement_update_ws`.)"""
-    m = z.shape[0]
-    return measurement_update_ws(chi, x, p, zs, z, r_diag, w, np.empty(2 * m + 2 * m * m + 2 * N * m))
+    return measurement_update_ws(chi, x, p, zs, z, r_diag, w, np.empty((20, 6)))
 
 
 @njit
 def measurement_update_ws(chi, x, p, zs, z, r_diag, w, wk):
-    """:func:`measurement_update` with its work space in ``wk`` (at least 2 m + 2 m^2 + 2 N m values),
-    indexed flat (``wk`` holds ``z_bar``, ``dz``, then ``Pzz``, ``Pxz`` and the gain row by row)."""
+    """:func:`measurement_update` with its work space in ``wk`` (20 x 6): rows 0 and 1 ``z_bar`` and
+    ``dz``, rows 2-7 ``Pzz`` (factored in place), rows 8-13 ``Pxz``, rows 14-19 the gain."""
     m = z.shape[0]
-    o_dz = m
-    o_pzz = 2 * m
-    o_pxz = o_pzz + m * m
-    o_gain = o_pxz + N * m
-    for i in range(o_gain):
-        wk[i] = 0.0
+    z_bar = wk[0]
+    dz = wk[1]
+    pzz = wk[2:2 + m, 0:m]
+    pxz = wk[8:8 + N, 0:m]
+    gain = wk[14:14 + N, 0:m]
+    for i in range(m):
+        z_bar[i] = 0.0
+        for j in range(m):
+            pzz[i, j] = 0.0
+    for i in range(N):
+        for j in range(m):
+            pxz[i, j] = 0.0
     for k in range(N_SIGMA):
         for i in range(m):
-            wk[i] += w[k] * zs[k, i]
+            z_bar[i] += w[k] * zs[k, i]
     for k in range(N_SIGMA):
         wk_ = w[k]
         for i in range(m):
-            wk[o_dz + i] = zs[k, i] - wk[i]
+            dz[i] = zs[k, i] - z_bar[i]
         for i in range(m):
-            dzi = wk[o_dz + i]
+            dzi = dz[i]
             for j in range(i, m):
-                wk[o_pzz + i * m + j] += wk_ * dzi * wk[o_dz + j]
+                pzz[i, j] += wk_ * dzi * dz[j]
             for j in range(N):
-                wk[o_pxz + j * m + i] += wk_ * (chi[k, j] - x[j]) * dzi
-    pzz = wk[o_pzz:o_pzz + m * m]
+                pxz[j, i] += wk_ * (chi[k, j] - x[j]) * dzi
     for i in range(m):
-        pzz[i * m + i] += r_diag[i]
+        pzz[i, i] += r_diag[i]
         for j in range(i + 1, m):
-            pzz[j * m + i] = pzz[i * m + j]
+            pzz[j, i] = pzz[i, j]
     # Cholesky factor of Pzz in place (lower triangle; chol_lower's arithmetic), then the gain
     # K = Pxz Pzz^-1 row by row (chol_solve_right's)
     for j in range(m):
-        acc = pzz[j * m + j]
+        acc = pzz[j, j]
         for k in range(j):
-            acc -= pzz[j * m + k] * pzz[j * m + k]
+            acc -= pzz[j, k] * pzz[j, k]
         if not (acc > 0.0) or not math.isfinite(acc):
             return False
         d = math.sqrt(acc)
-        pzz[j * m + j] = d
+        pzz[j, j] = d
         for i in range(j + 1, m):
-            acc = pzz[i * m + j]
+            acc = pzz[i, j]
             for k in range(j):
-                acc -= pzz[i * m + k] * pzz[j * m + k]
-            pzz[i * m + j] = acc / d
-    gain = wk[o_gain:o_gain + N * m]
+                acc -= pzz[i, k] * pzz[j, k]
+            pzz[i, j] = acc / d
     for r in range(N):
         for i in range(m):
-            acc = wk[o_pxz + r * m + i]
+            acc = pxz[r, i]
             for j in range(i):
-                acc -= pzz[i * m + j] * gain[r * m + j]
-            gain[r * m + i] = acc / pzz[i * m + i]
+                acc -= pzz[i, j] * gain[r, j]
+            gain[r, i] = acc / pzz[i, i]
         for i in range(m - 1, -1, -1):
-            acc = gain[r * m + i]
+            acc = gain[r, i]
             for j in range(i + 1, m):
-                acc -= pzz[j * m + i] * gain[r * m + j]
-            gain[r * m + i] = acc / pzz[i * m + i]
+                acc -= pzz[j, i] * gain[r, j]
+            gain[r, i] = acc / pzz[i, i]
     for i in range(N):
         acc = 0.0
         for j in range(m):
-            acc += gain[i * m + j] * (z[j] - wk[j])
+            acc += gain[i, j] * (z[j] - z_bar[j])
         x[i] += acc
     for i in range(N):
         for j in range(i, N):
             acc = 0.0
             for l in range(m):
-                acc += gain[i * m + l] * wk[o_pxz + j * m + l]
+                acc += gain[i, l] * pxz[j, l]
             p[i, j] -= acc
             p[j, i] = p[i, j]
     symmetrize(p)
@@ -321,18 +326,18 @@ def predicted_moments(chi, x, p, w):
 class FilterState:
     """The Python face of a filter's state buffer (mixin of the two unscented filter cores).
 
-    ``self._st`` is the buffer (:data:`ST_SIZE` values), ``self._v`` its named views
+    ``self._st`` is the buffer (``(ST_ROWS, ST_COLS)``), ``self._v`` its named views
     (:func:`state_views`). The attributes the cores have always had (``q_ref``, ``x``, ``P``, ``chi``,
     ``qs``, ``s``, ``q_hat``, ``omega_hat``, ``diag``, ``last_count``, ``n_updates``, ``reset``)
     read the buffer; assigning one writes into it, so a compiled step always sees it.
-    ``_P_RESET``: the ``par`` slot of the reset flag.
+    ``_F_RESET``: the ``flags`` slot of the reset flag.
     """
 
-    _P_RESET = 0
+    _F_RESET = 0
     _N_DIAG = 6
 
     def _init_state(self):
-        self._st = np.zeros(ST_SIZE)
+        self._st = np.zeros((ST_ROWS, ST_COLS))
         self._v = state_views(self._st)
 
     def _view_prop(name):  # noqa: N805 - a helper run at class creation
@@ -360,30 +365,30 @@ class FilterState:
 
     @property
     def last_count(self):
-        s = self._v["s"]
-        return int(s[S_LAST_COUNT]) if s[S_STARTED] != 0.0 else None
+        c = self._v["cnt"]
+        return int(c[C_LAST_COUNT]) if c[C_STARTED] != 0.0 else None
 
     @last_count.setter
     def last_count(self, value):
-        s = self._v["s"]
-        s[S_STARTED] = 0.0 if value is None else 1.0
-        s[S_LAST_COUNT] = 0.0 if value is None else float(value)
+        c = self._v["cnt"]
+        c[C_STARTED] = 0.0 if value is None else 1.0
+        c[C_LAST_COUNT] = 0.0 if value is None else float(value)
 
     @property
     def n_updates(self):
-        return int(self._v["s"][S_N_UPDATES])
+        return int(self._v["cnt"][C_N_UPDATES])
 
     @n_updates.setter
     def n_updates(self, value):
-        self._v["s"][S_N_UPDATES] = value
+        self._v["cnt"][C_N_UPDATES] = value
 
     @property
     def reset(self):
-        return bool(self._v["par"][self._P_RESET])
+        return bool(self._v["flags"][self._F_RESET])
 
     @reset.setter
     def reset(self, value):
-        self._v["par"][self._P_RESET] = 1.0 if value else 0.0
+        self._v["flags"][self._F_RESET] = 1.0 if value else 0.0
 
     @property
     def n_repairs(self) -> int:

@@ -67,21 +67,22 @@ from estimator_src.base import (
 from estimator_src.tuning import CONSISTENT, DYNAMIC, UsqueTuning, usque_tuning
 from estimator_src.unscented import (
     A_GRP,
+    C_LAST_COUNT,
+    C_N_UPDATES,
+    C_STARTED,
     F_GRP,
     N_SIGMA,
-    O_DIAG,
-    O_PAR,
-    O_QHAT,
-    O_S,
-    O_WHAT,
+    R_CNT,
+    R_DIAG,
+    R_FLAGS,
+    R_QHAT,
+    R_S,
+    R_WHAT,
     S_DP_NORM,
     S_HAVE_SIGMA,
-    S_LAST_COUNT,
     S_LOG_AT,
-    S_N_UPDATES,
     S_REPAIRS,
     S_SKIPPED,
-    S_STARTED,
     W_SIGMA,
     FilterState,
     draw_sigma,
@@ -96,8 +97,10 @@ from lct_common.jit import njit
 log = logging.getLogger(__name__)
 
 # slots of the parameters ``par`` in the state buffer
-P_SIGMA_V, P_SIGMA_U, P_SIGMA_MAGN, P_SR2, P_RESET = range(5)
-"""sigma_v, sigma_u, sigma_magn, sigma_reset_att^2, the reset flag."""
+P_SIGMA_V, P_SIGMA_U, P_SIGMA_MAGN, P_SR2 = range(4)
+"""sigma_v, sigma_u, sigma_magn, sigma_reset_att^2."""
+F_RESET = 0
+"""Slot of the reset flag in ``flags``."""
 
 
 @njit
@@ -105,7 +108,8 @@ def usque_advance(st, h, omega_L, b_magn_L, b_N):
     """One USQUE step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
     slots), from the samples as the LCT delivers them. Afterwards ``q_hat``, ``omega_hat`` (body) and
     ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing."""
-    q_ref, x, p, chi, qs, s, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par = kernel_views(st)
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
+        kernel_views(st))
     sigma_v, sigma_u = par[P_SIGMA_V], par[P_SIGMA_U]
     # the magnetometer sample in body axes, R_LCT<-B = diag(-1, -1, 1) (Eq. 1)
     y_B = v3[0:3]
@@ -177,7 +181,8 @@ def usque_diagnostics(x, p, s, diag):
 @njit
 def usque_on_update(st, q_adcs):
     """The reset at an ADCS update (module docstring) on the state buffer."""
-    q_ref, x, p, chi, qs, s, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par = kernel_views(st)
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
+        kernel_views(st))
     for i in range(4):
         q_ref[i] = q_adcs[i]
         q_hat[i] = q_adcs[i]
@@ -197,16 +202,18 @@ def usque_on_update(st, q_adcs):
 def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
     """``EstimatorCore.step`` compiled: the ADCS-update detection and reset (estimator_src.base), then
     :func:`usque_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged."""
-    s = st[O_S:O_S + 8]
-    if s[S_STARTED] == 0.0:
-        s[S_STARTED] = 1.0
-        s[S_LAST_COUNT] = count
-        if st[O_PAR + P_RESET] != 0.0 and count > 0:
+    s = st[R_S]
+    c = st[R_CNT]
+    reset = st[R_FLAGS, F_RESET] != 0.0
+    if c[C_STARTED] == 0.0:
+        c[C_STARTED] = 1.0
+        c[C_LAST_COUNT] = count
+        if reset and count > 0:
             usque_on_update(st, q_adcs)
-    elif count != s[S_LAST_COUNT]:
-        s[S_LAST_COUNT] = count
-        s[S_N_UPDATES] += 1.0
-        if st[O_PAR + P_RESET] != 0.0:
+    elif count != c[C_LAST_COUNT]:
+        c[C_LAST_COUNT] = count
+        c[C_N_UPDATES] += 1.0
+        if reset:
             usque_on_update(st, q_adcs)
     usque_advance(st, h, omega_L, b_magn_L, b_N)
     return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else 0
@@ -220,7 +227,7 @@ def usque_fmu_step(r, st, lay, count, h, tol):
         return FMU_BAD_INPUT
     g, m, b, qa = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS]
     status = usque_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], count)
-    fmu_write_outputs(r, lay, st[O_QHAT:O_QHAT + 4], st[O_WHAT:O_WHAT + 3], st[O_DIAG:O_DIAG + 6])
+    fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:6])
     return status
 
 
@@ -237,7 +244,7 @@ class Usque(FilterState, EstimatorCore):
     one compiled call (:func:`usque_step`), and an FMU step one more (:func:`usque_fmu_step`).
     """
 
-    _P_RESET = P_RESET
+    _F_RESET = F_RESET
     _N_DIAG = 6
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), tuning: int = CONSISTENT,

@@ -81,21 +81,22 @@ from estimator_src.base import (
 from estimator_src.tuning import CONSISTENT, DYNAMIC, INERTIA_DEFAULT, UsquesdTuning, usquesd_tuning
 from estimator_src.unscented import (
     A_GRP,
+    C_LAST_COUNT,
+    C_N_UPDATES,
+    C_STARTED,
     F_GRP,
     N_SIGMA,
-    O_DIAG,
-    O_PAR,
-    O_QHAT,
-    O_S,
-    O_WHAT,
+    R_CNT,
+    R_DIAG,
+    R_FLAGS,
+    R_QHAT,
+    R_S,
+    R_WHAT,
     S_DP_NORM,
     S_HAVE_SIGMA,
-    S_LAST_COUNT,
     S_LOG_AT,
-    S_N_UPDATES,
     S_REPAIRS,
     S_SKIPPED,
-    S_STARTED,
     W_SIGMA,
     FilterState,
     draw_sigma,
@@ -110,10 +111,10 @@ from lct_common.jit import njit
 log = logging.getLogger(__name__)
 
 # slots of the parameters ``par`` in the state buffer
-(P_SIGMA_Q_DP, P_SIGMA_Q_OMEGA, P_SIGMA_GYRO, P_SIGMA_MAGN, P_SR2, P_SRO2, P_RESET, P_RESET_RATE, P_HOLD_RATE,
- P_INERTIA) = range(10)
-"""sigma_Q_dp, sigma_Q_omega, sigma_gyro, sigma_magn, sigma_reset_att^2, sigma_reset_omega^2, the reset,
-reset_rate and hold_rate flags, the inertia (3 values)."""
+P_SIGMA_Q_DP, P_SIGMA_Q_OMEGA, P_SIGMA_GYRO, P_SIGMA_MAGN, P_SR2, P_SRO2 = range(6)
+"""sigma_Q_dp, sigma_Q_omega, sigma_gyro, sigma_magn, sigma_reset_att^2, sigma_reset_omega^2."""
+F_RESET, F_RESET_RATE, F_HOLD_RATE, F_INERTIA = 0, 1, 2, 3
+"""Slots of ``flags``: the reset, reset_rate and hold_rate flags, the inertia (3 values, kg m^2)."""
 
 
 @njit
@@ -157,10 +158,11 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
     diag(-1, -1, 1) being its own inverse, Eq. 1). Afterwards ``q_hat``, ``omega_hat`` (the predicted
     rate) and ``diag`` (:func:`usquesd_diagnostics`) of ``st`` hold the outputs at ``t + h``.
     Allocates nothing."""
-    q_ref, x, p, chi, qs, s, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par = kernel_views(st)
-    inertia = par[P_INERTIA:P_INERTIA + 3]
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
+        kernel_views(st))
+    inertia = flags[F_INERTIA:F_INERTIA + 3]
     sigma_q_dp, sigma_q_omega = par[P_SIGMA_Q_DP], par[P_SIGMA_Q_OMEGA]
-    hold_rate = par[P_HOLD_RATE] != 0.0
+    hold_rate = flags[F_HOLD_RATE] != 0.0
     # -- 1. measurement update at t, Eq. 15, whitened -----------------------------------------
     # Unlike USQUE, the sigma points are drawn afresh from the predicted (x, P): the rate is
     # measured directly, and its process noise added after the propagation must appear in Pyy.
@@ -241,7 +243,8 @@ def usquesd_diagnostics(x, p, s, diag):
 @njit
 def usquesd_on_update(st, q_adcs, omega_adcs):
     """The reset at an ADCS update (module docstring) on the state buffer."""
-    q_ref, x, p, chi, qs, s, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par = kernel_views(st)
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
+        kernel_views(st))
     for i in range(4):
         q_ref[i] = q_adcs[i]
         q_hat[i] = q_adcs[i]
@@ -254,7 +257,7 @@ def usquesd_on_update(st, q_adcs, omega_adcs):
     p[0, 0] = sr2
     p[1, 1] = sr2
     p[2, 2] = sr2
-    if par[P_RESET_RATE] != 0.0:
+    if flags[F_RESET_RATE] != 0.0:
         sro2 = par[P_SRO2]
         for i in range(3):
             x[3 + i] = omega_adcs[i]
@@ -267,16 +270,18 @@ def usquesd_on_update(st, q_adcs, omega_adcs):
 def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B):
     """``EstimatorCore.step`` compiled: the ADCS-update detection and reset (estimator_src.base), then
     :func:`usquesd_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged."""
-    s = st[O_S:O_S + 8]
-    if s[S_STARTED] == 0.0:
-        s[S_STARTED] = 1.0
-        s[S_LAST_COUNT] = count
-        if st[O_PAR + P_RESET] != 0.0 and count > 0:
+    s = st[R_S]
+    c = st[R_CNT]
+    reset = st[R_FLAGS, F_RESET] != 0.0
+    if c[C_STARTED] == 0.0:
+        c[C_STARTED] = 1.0
+        c[C_LAST_COUNT] = count
+        if reset and count > 0:
             usquesd_on_update(st, q_adcs, omega_adcs)
-    elif count != s[S_LAST_COUNT]:
-        s[S_LAST_COUNT] = count
-        s[S_N_UPDATES] += 1.0
-        if st[O_PAR + P_RESET] != 0.0:
+    elif count != c[C_LAST_COUNT]:
+        c[C_LAST_COUNT] = count
+        c[C_N_UPDATES] += 1.0
+        if reset:
             usquesd_on_update(st, q_adcs, omega_adcs)
     usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B)
     return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else 0
@@ -291,7 +296,7 @@ def usquesd_fmu_step(r, st, lay, count, h, tol):
     g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], lay[L_TORQUE]
     status = usquesd_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
                           r[tq:tq + 3])
-    fmu_write_outputs(r, lay, st[O_QHAT:O_QHAT + 4], st[O_WHAT:O_WHAT + 3], st[O_DIAG:O_DIAG + 3])
+    fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:3])
     return status
 
 
@@ -309,7 +314,7 @@ class Usquesd(FilterState, EstimatorCore):
     one compiled call (:func:`usquesd_step`), and an FMU step one more (:func:`usquesd_fmu_step`).
     """
 
-    _P_RESET = P_RESET
+    _F_RESET = F_RESET
     _N_DIAG = 3
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), tuning: int = CONSISTENT,
@@ -326,7 +331,7 @@ class Usquesd(FilterState, EstimatorCore):
         par[P_SIGMA_Q_DP], par[P_SIGMA_Q_OMEGA] = t.sigma_Q_dp, t.sigma_Q_omega
         par[P_SIGMA_GYRO], par[P_SIGMA_MAGN] = t.sigma_gyro, t.sigma_magn
         par[P_SR2], par[P_SRO2] = t.sigma_reset_att**2, t.sigma_reset_omega**2
-        par[P_INERTIA:P_INERTIA + 3] = inertia
+        self._v["flags"][F_INERTIA:F_INERTIA + 3] = inertia
         self.reset_rate = bool(reset_rate)
         self.hold_rate = bool(hold_rate)
         self.q_ref = self.q0
@@ -338,23 +343,23 @@ class Usquesd(FilterState, EstimatorCore):
     @property
     def inertia(self) -> np.ndarray:
         """Diagonal principal inertia, kg m^2 (a view of the state buffer)."""
-        return self._v["par"][P_INERTIA:P_INERTIA + 3]
+        return self._v["flags"][F_INERTIA:F_INERTIA + 3]
 
     @property
     def reset_rate(self) -> bool:
-        return bool(self._v["par"][P_RESET_RATE])
+        return bool(self._v["flags"][F_RESET_RATE])
 
     @reset_rate.setter
     def reset_rate(self, value):
-        self._v["par"][P_RESET_RATE] = 1.0 if value else 0.0
+        self._v["flags"][F_RESET_RATE] = 1.0 if value else 0.0
 
     @property
     def hold_rate(self) -> bool:
-        return bool(self._v["par"][P_HOLD_RATE])
+        return bool(self._v["flags"][F_HOLD_RATE])
 
     @hold_rate.setter
     def hold_rate(self, value):
-        self._v["par"][P_HOLD_RATE] = 1.0 if value else 0.0
+        self._v["flags"][F_HOLD_RATE] = 1.0 if value else 0.0
 
     def on_update(self, q_adcs, omega_adcs):
         usquesd_on_update(self._st, np.asarray(q_adcs, dtype=float), np.asarray(omega_adcs, dtype=float))
