@@ -14,6 +14,8 @@ from estimator_src.base import (
     FMU_BAD_INPUT,
     L_QADCS,
     L_WADCS,
+    S_LAST_COUNT,
+    S_STARTED,
     SQ_HAT,
     SW_HAT,
     EstimatorCore,
@@ -55,8 +57,11 @@ class Discretization(SimpleState, EstimatorCore):
         self.omega_hat = np.asarray(omega_adcs, dtype=float)
 
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
-        """``EstimatorCore.step`` in one compiled call (:func:`discretization_step`)."""
-        discretization_step(self._st, q_adcs, omega_adcs, int(adcs_count))
+        """``EstimatorCore.step``: :func:`discretization_step`, called only when there is something to
+        do (the first step or a changed count: the call costs more than the hold)."""
+        st = self._st
+        if st[S_STARTED] == 0.0 or adcs_count != st[S_LAST_COUNT]:
+            discretization_step(st, q_adcs, omega_adcs, int(adcs_count))
 
     def fmu_kernel(self):
         return discretization_fmu_step, self._st

@@ -24,8 +24,8 @@ What the base class does for every FMU:
   never as a crash of the host; a bad parameter is logged at initialisation and refuses every
   step (no exception ever reaches pythonfmu: see ``exit_initialization_mode``);
 - ``fmi2Reset`` returns the instance to its start values and rebuilds the core;
-- batched ``fmi2SetReal``/``fmi2GetReal`` of consecutive references (what the master sends) are one
-  ``struct.pack_into`` into / one ``tolist`` of the value array.
+- batched ``fmi2SetReal``/``fmi2GetReal`` of increasing references (what the master sends) are one
+  ``struct.pack_into`` into / one ``tolist`` or ``struct.unpack_from`` of the value array.
 
 :class:`EstimatorSlave` adds a fast path: when the core offers a compiled FMU step
 (``estimator_src.base``), ``do_step`` is one compiled call that checks the inputs, steps the core
@@ -86,7 +86,8 @@ class VectorSlave(Fmi2Slave):
         self._quat_inputs: list[tuple[str, slice]] = []
         self._failed = False
         self._idx_cache: dict[tuple, tuple] = {}
-        self._last_get = self._last_set = (None, None, None, None)
+        self._last_get = (None, None, None, None, None)
+        self._last_set = (None, None, None, None)
         self._bytes = memoryview(self._r).cast("B")  # the value array as bytes, for struct.pack_into
         self._int_names: dict[int, str] = {}
 
@@ -270,13 +271,16 @@ class VectorSlave(Fmi2Slave):
         where = f" at t = {t:.6f} s" if t is not None else ""
         self.log(f"[{self.instance_name}] {msg}{where}", Fmi2Status.error)
 
-    # Batched access: one gather/scatter on the value array. A request is resolved once (checked,
-    # and turned into a view when its references are consecutive, as the master's are) and cached;
-    # the request the host repeats every step is recognised by a list comparison.
+    # Batched access: one struct pack/unpack (or gather/scatter) on the value array. A request is
+    # resolved once (checked, and turned into a view when its references are consecutive, as the
+    # master's mostly are) and cached; the request the host repeats every step is recognised by a list
+    # comparison.
     def _selection(self, vrs):
-        """``(view, idx, packer, offset)`` for a request: ``view`` the array view of consecutive
-        references (else None), ``idx`` the index array, ``packer`` a ``struct.Struct`` that writes
-        the consecutive values at byte ``offset`` of the value array (else None)."""
+        """``(view, idx, getter, setter, offset)`` for a request: ``view`` the array view of consecutive
+        references (else None), ``idx`` the index array; for increasing references, ``getter`` a
+        ``struct.Struct`` that reads them from byte ``offset`` of the value array, skipping the gaps,
+        and ``setter`` one that writes them, if every gap is a non-Real slot (its pad bytes then land
+        in a slot nothing reads, e.g. ``adcs_count``'s between ``omega_adcs`` and ``torque``), else None."""
         key = tuple(vrs)
         sel = self._idx_cache.get(key)
         if sel is None:
@@ -284,28 +288,42 @@ class VectorSlave(Fmi2Slave):
             if idx.size and (idx.min() < 0 or idx.max() >= len(self.vars) or not self._is_real[idx].all()):
                 raise TypeError(f"value references {list(key)} are not all Real variables")
             consecutive = idx.size > 0 and bool((np.diff(idx) == 1).all())
-            if consecutive:
-                sel = (self._r[idx[0]:idx[-1] + 1], idx, struct.Struct(f"={idx.size}d"), int(idx[0]) * 8)
-            else:
-                sel = (None, idx, None, 0)
+            getter = setter = None
+            if idx.size > 0 and bool((np.diff(idx) > 0).all()):
+                fmt, run, gaps_unused = "=", 1, True
+                for a, b in zip(idx[:-1], idx[1:]):
+                    if b == a + 1:
+                        run += 1
+                        continue
+                    fmt += f"{run}d{(b - a - 1) * 8}x"
+                    gaps_unused = gaps_unused and not self._is_real[a + 1:b].any()
+                    run = 1
+                getter = struct.Struct(fmt + f"{run}d")
+                setter = getter if gaps_unused else None
+            sel = (self._r[idx[0]:idx[-1] + 1] if consecutive else None, idx, getter, setter,
+                   int(idx[0]) * 8 if idx.size else 0)
             self._idx_cache[key] = sel
         return sel
 
     def get_real(self, vrs):
-        last_vrs, view, idx, _ = self._last_get
+        last_vrs, view, getter, offset, idx = self._last_get
         if vrs != last_vrs:
-            view, idx, _, _ = self._selection(vrs)
-            self._last_get = (list(vrs), view, idx, None)
-        return view.tolist() if view is not None else self._r[idx].tolist()
+            view, idx, getter, _, offset = self._selection(vrs)
+            self._last_get = (list(vrs), view, getter, offset, idx)
+        if view is not None:
+            return view.tolist()
+        if getter is not None:
+            return list(getter.unpack_from(self._bytes, offset))
+        return self._r[idx].tolist()
 
     def set_real(self, vrs, values):
-        last_vrs, packer, offset, idx = self._last_set
+        last_vrs, setter, offset, idx = self._last_set
         if vrs != last_vrs:
-            _, idx, packer, offset = self._selection(vrs)
-            self._last_set = (list(vrs), packer, offset, idx)
-        if packer is not None:
+            _, idx, _, setter, offset = self._selection(vrs)
+            self._last_set = (list(vrs), setter, offset, idx)
+        if setter is not None:
             try:
-                packer.pack_into(self._bytes, offset, *values)
+                setter.pack_into(self._bytes, offset, *values)
                 return
             except struct.error:
                 pass  # not a sequence of as many numbers: numpy says why (and raises as before)

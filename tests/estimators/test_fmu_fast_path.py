@@ -133,10 +133,19 @@ def test_set_and_get_real_batched_and_scattered():
     vals = [0.1 * (i + 1) for i in range(len(vin))]
     sl.set_real(vin, vals)
     assert sl.get_real(vin) == vals
-    # scattered (non-consecutive) references, and ints accepted as numbers
+    # the inputs skip adcs_count's reference (an Integer between omega_adcs and torque): written in
+    # one pass over the gap, which leaves the Integer alone
+    assert vin[16] - vin[15] == 2 and sl._selection(vin)[3] is not None
+    sl.set_integer(vc, [3])
+    sl.set_real(vin, vals)
+    assert sl.adcs_count == 3 and sl.get_real(vin) == vals
+    # scattered references with Real variables in the gaps: those are left alone; ints accepted
     sel = vin[::3]
     sl.set_real(sel, [7] * len(sel))
     assert sl.get_real(sel) == [7.0] * len(sel)
+    assert sl.get_real(vin) == [7.0 if i % 3 == 0 else v for i, v in enumerate(vals)]
+    outs = sl.get_real(vout)  # the outputs skip the parameters declared between them
+    assert outs == [float(sl._r[v]) for v in vout]
     # a wrong number of values raises as numpy does (pythonfmu reports it), the values are unchanged
     before = sl.get_real(vin)
     with pytest.raises(ValueError):
