@@ -109,6 +109,11 @@ class EstimatorCore:
     the ICD (gyro and magnetometer in the LCT frame, ``b_ref`` inertial, the rest body).
 
     Attributes ``q_hat`` (scalar-last q_BN) and ``omega_hat`` (rad/s, body) hold the estimate.
+
+    The project's cores keep their state in a float64 buffer and override :meth:`step` with one
+    compiled call that does all of the above (same semantics); :meth:`fmu_kernel` then gives the FMU
+    adapter a compiled step on its value array. This class's Python :meth:`step` is the reference
+    they follow, and serves cores written in plain Python.
     """
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0)):
