@@ -1,7 +1,10 @@
 """Small numba kernels the two unscented filters share: Cholesky factor, repair, symmetrisation.
 
 Written for the 6x6 and 3x3/6x6 matrices of USQUE and USQUESD and for preallocated arrays, so
-the filters' hot step makes no LAPACK call and few allocations.
+the filters' hot step makes no LAPACK call and no array allocation (only the rare covariance
+repair allocates). The filters keep their whole state and work space in one float64 buffer laid
+out by the offsets below (:func:`state_views`), so that one compiled call with a handful of
+arguments makes a step.
 """
 
 from __future__ import annotations
@@ -10,7 +13,14 @@ import math
 
 import numpy as np
 
-from lct_common.attitude import attitude_matrix, dp_to_dq, dq_to_dp, quat_from_rotvec, quat_inv, quat_mult
+from lct_common.attitude import (
+    dp_to_dq_t,
+    dq_to_dp_t,
+    normalize_into,
+    quat_mult_t,
+    rotate_into,  # noqa: F401 - re-exported: the filters' rotation, A(q) v
+    rotvec_step_into,
+)
 from lct_common.jit import njit
 
 N = 6
@@ -20,6 +30,52 @@ LAMBDA = 1.0
 """Unscented scaling lambda of Crassidis & Markley 2003 (n + lambda = 7 for n = 6)."""
 A_GRP, F_GRP = 1.0, 4.0
 """Generalised Rodrigues parameters of the local error, paper Eq. 8: a = 1, f = 2 (a + 1)."""
+W_SIGMA = np.full(N_SIGMA, 0.5 / (N + LAMBDA))
+W_SIGMA[0] = LAMBDA / (N + LAMBDA)
+"""Sigma-point weights (the values of :func:`weights`), a compile-time constant in the kernels."""
+
+# -- the filters' state buffer: one C-contiguous float64 array of ST_COLS = N columns, these blocks of
+# rows. 2-D and full-width, so that a kernel takes every block as a C-contiguous slice, which costs
+# nothing (a reshape of a 1-D buffer calls a helper; a column slice loses the contiguity). ``qs`` uses
+# 4 of its 6 columns.
+_BLOCKS = (("q_ref", 1, 4), ("x", 1, N), ("p", N, N), ("chi", N_SIGMA, N), ("qs", N_SIGMA, 4), ("s", 1, 5),
+           ("cnt", 1, 3), ("l", N, N), ("tmp", N, N), ("q_hat", 1, 4), ("omega_hat", 1, 3), ("zs", N_SIGMA, 6),
+           ("wk", 20, 6), ("z", 1, 6), ("r_diag", 1, 6), ("v3", 1, 6), ("diag", 1, 6), ("par", 1, 6),
+           ("flags", 1, 6))
+ST_COLS = N
+BLOCK = {}
+_r = 0
+for _name, _n, _m in _BLOCKS:
+    BLOCK[_name] = (_r, _n, _m)
+    _r += _n
+ST_ROWS = _r
+"""Shape of a filter's state buffer: (ST_ROWS, ST_COLS)."""
+(R_QREF, R_X, R_P, R_CHI, R_QS, R_S, R_CNT, R_L, R_TMP, R_QHAT, R_WHAT, R_ZS, R_WK, R_Z, R_RD, R_V3, R_DIAG, R_PAR,
+ R_FLAGS) = (BLOCK[name][0] for name, _, _ in _BLOCKS)
+# the scalar slots ``s``: have-sigma flag, dp_norm, repair and skipped-update counters, the repair count at
+# which the next warning is due; ``cnt``: the ADCS-update bookkeeping of estimator_src.base.EstimatorCore
+# (started flag, last adcs_count, number of updates)
+S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED, S_LOG_AT = range(5)
+C_STARTED, C_LAST_COUNT, C_N_UPDATES = range(3)
+
+
+def state_views(st):
+    """Named numpy views of a state buffer ``st`` (the blocks :func:`kernel_views` gives a kernel;
+    one-row blocks as vectors)."""
+    v = {}
+    for name, (r, n, m) in BLOCK.items():
+        v[name] = st[r, :m] if n == 1 else st[r:r + n, :m]
+    return v
+
+
+@njit(inline="always")
+def kernel_views(st):
+    """``(q_ref, x, p, chi, qs, s, cnt, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags)``:
+    the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing;
+    ``qs`` with all 6 columns, of which 4 are used)."""
+    return (st[R_QREF], st[R_X], st[R_P:R_P + N], st[R_CHI:R_CHI + N_SIGMA], st[R_QS:R_QS + N_SIGMA], st[R_S],
+            st[R_CNT], st[R_L:R_L + N], st[R_TMP:R_TMP + N], st[R_QHAT], st[R_WHAT], st[R_ZS:R_ZS + N_SIGMA],
+            st[R_WK:R_WK + 20], st[R_Z], st[R_RD], st[R_V3], st[R_DIAG], st[R_PAR], st[R_FLAGS])
 
 
 @njit
@@ -103,9 +159,8 @@ def weights():
 
 @njit
 def unit(q):
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    for i in range(4):
-        q[i] /= n
+    """``q`` normalised in place (and returned)."""
+    normalize_into(q)
     return q
 
 
@@ -136,8 +191,10 @@ def draw_sigma(x, p, q_center, chi, qs, l_buf, tmp):
         for j in range(N):
             chi[1 + i, j] = x[j] + l_buf[j, i]
             chi[1 + N + i, j] = x[j] - l_buf[j, i]
+    c1, c2, c3, c4 = q_center[0], q_center[1], q_center[2], q_center[3]
     for k in range(N_SIGMA):
-        qs[k] = quat_mult(dp_to_dq(chi[k, :3], A_GRP, F_GRP), q_center)
+        e1, e2, e3, e4 = dp_to_dq_t(chi[k, 0], chi[k, 1], chi[k, 2], A_GRP, F_GRP)
+        qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = quat_mult_t(e1, e2, e3, e4, c1, c2, c3, c4)
     return rep
 
 
@@ -145,43 +202,81 @@ def draw_sigma(x, p, q_center, chi, qs, l_buf, tmp):
 def propagate_quat(q, w_b, h):
     """``Omega_bar(w_b) q`` for the rate ``w_b`` held over ``h``, as ``quat_from_rotvec(w_b h) (x) q``
     (the same exact step, Crassidis & Markley 2003 Eq. 29-30, without a 4x4 matrix product)."""
-    phi = np.empty(3)
-    for j in range(3):
-        phi[j] = w_b[j] * h
-    return unit(quat_mult(quat_from_rotvec(phi), q))
+    out = np.empty(4)
+    rotvec_step_into(w_b, h, q, out)
+    return out
 
 
 @njit
 def measurement_update(chi, x, p, zs, z, r_diag, w):
-    """Unscented update of ``(x, p)`` in place with the sigma-point measurements ``zs`` (13 x m),
-    the measurement ``z`` (m) and a diagonal noise ``r_diag`` (m):
+    """Unscented update of ``(x, p)`` in place with the sigma-point measurements ``zs`` (13 x m,
+    m <= 6), the measurement ``z`` (m) and a diagonal noise ``r_diag`` (m):
     ``K = Pxz Pzz^-1``, ``x += K (z - z_bar)``, ``P -= K Pzz K^T = K Pxz^T``.
-    Returns False (and changes nothing) if ``Pzz`` is not positive definite."""
+    Returns False (and changes nothing) if ``Pzz`` is not positive definite.
+    (Allocates its work space; the filters call :func:`measurement_update_ws`.)"""
+    return measurement_update_ws(chi, x, p, zs, z, r_diag, w, np.empty((20, 6)))
+
+
+@njit
+def measurement_update_ws(chi, x, p, zs, z, r_diag, w, wk):
+    """:func:`measurement_update` with its work space in ``wk`` (20 x 6): rows 0 and 1 ``z_bar`` and
+    ``dz``, rows 2-7 ``Pzz`` (factored in place), rows 8-13 ``Pxz``, rows 14-19 the gain."""
     m = z.shape[0]
-    z_bar = np.zeros(m)
+    z_bar = wk[0]
+    dz = wk[1]
+    pzz = wk[2:2 + m, 0:m]
+    pxz = wk[8:8 + N, 0:m]
+    gain = wk[14:14 + N, 0:m]
+    for i in range(m):
+        z_bar[i] = 0.0
+        for j in range(m):
+            pzz[i, j] = 0.0
+    for i in range(N):
+        for j in range(m):
+            pxz[i, j] = 0.0
     for k in range(N_SIGMA):
         for i in range(m):
             z_bar[i] += w[k] * zs[k, i]
-    pzz = np.zeros((m, m))
-    pxz = np.zeros((N, m))
-    dz = np.empty(m)
     for k in range(N_SIGMA):
+        wk_ = w[k]
         for i in range(m):
             dz[i] = zs[k, i] - z_bar[i]
         for i in range(m):
+            dzi = dz[i]
             for j in range(i, m):
-                pzz[i, j] += w[k] * dz[i] * dz[j]
+                pzz[i, j] += wk_ * dzi * dz[j]
             for j in range(N):
-                pxz[j, i] += w[k] * (chi[k, j] - x[j]) * dz[i]
+                pxz[j, i] += wk_ * (chi[k, j] - x[j]) * dzi
     for i in range(m):
         pzz[i, i] += r_diag[i]
         for j in range(i + 1, m):
             pzz[j, i] = pzz[i, j]
-    lzz = np.empty((m, m))
-    if not chol_lower(pzz, lzz):
-        return False
-    gain = np.empty((N, m))
-    chol_solve_right(lzz, pxz, gain)
+    # Cholesky factor of Pzz in place (lower triangle; chol_lower's arithmetic), then the gain
+    # K = Pxz Pzz^-1 row by row (chol_solve_right's)
+    for j in range(m):
+        acc = pzz[j, j]
+        for k in range(j):
+            acc -= pzz[j, k] * pzz[j, k]
+        if not (acc > 0.0) or not math.isfinite(acc):
+            return False
+        d = math.sqrt(acc)
+        pzz[j, j] = d
+        for i in range(j + 1, m):
+            acc = pzz[i, j]
+            for k in range(j):
+                acc -= pzz[i, k] * pzz[j, k]
+            pzz[i, j] = acc / d
+    for r in range(N):
+        for i in range(m):
+            acc = pxz[r, i]
+            for j in range(i):
+                acc -= pzz[i, j] * gain[r, j]
+            gain[r, i] = acc / pzz[i, i]
+        for i in range(m - 1, -1, -1):
+            acc = gain[r, i]
+            for j in range(i + 1, m):
+                acc -= pzz[j, i] * gain[r, j]
+            gain[r, i] = acc / pzz[i, i]
     for i in range(N):
         acc = 0.0
         for j in range(m):
@@ -202,12 +297,13 @@ def measurement_update(chi, x, p, zs, z, r_diag, w):
 def to_local_errors(chi, qs):
     """``chi[k, :3] = dp`` of ``dq_k = qs[k] (x) qs[0]^-1`` (Eq. 8, sign of ``dq`` flipped when
     ``dq4 < 0``): the propagated sigma points as local errors about the propagated centre."""
-    q0_inv = quat_inv(qs[0])
     chi[0, 0] = 0.0
     chi[0, 1] = 0.0
     chi[0, 2] = 0.0
+    p1, p2, p3, p4 = -qs[0, 0], -qs[0, 1], -qs[0, 2], qs[0, 3]
     for k in range(1, N_SIGMA):
-        chi[k, :3] = dq_to_dp(quat_mult(qs[k], q0_inv), A_GRP, F_GRP)
+        e0, e1, e2, e3 = quat_mult_t(qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3], p1, p2, p3, p4)
+        chi[k, 0], chi[k, 1], chi[k, 2] = dq_to_dp_t(e0, e1, e2, e3, A_GRP, F_GRP)
 
 
 @njit
@@ -227,10 +323,85 @@ def predicted_moments(chi, x, p, w):
             p[j, i] = acc
 
 
-@njit
-def rotate_into(q, v_n, out):
-    """``out = A(q) v_n`` through ``lct_common.attitude.attitude_matrix`` (one small allocation,
-    against five in ``rotate``: this runs 13 times per filter step)."""
-    a = attitude_matrix(q)
-    for i in range(3):
-        out[i] = a[i, 0] * v_n[0] + a[i, 1] * v_n[1] + a[i, 2] * v_n[2]
+class FilterState:
+    """The Python face of a filter's state buffer (mixin of the two unscented filter cores).
+
+    ``self._st`` is the buffer (``(ST_ROWS, ST_COLS)``), ``self._v`` its named views
+    (:func:`state_views`). The attributes the cores have always had (``q_ref``, ``x``, ``P``, ``chi``,
+    ``qs``, ``s``, ``q_hat``, ``omega_hat``, ``diag``, ``last_count``, ``n_updates``, ``reset``)
+    read the buffer; assigning one writes into it, so a compiled step always sees it.
+    ``_F_RESET``: the ``flags`` slot of the reset flag.
+    """
+
+    _F_RESET = 0
+    _N_DIAG = 6
+
+    def _init_state(self):
+        self._st = np.zeros((ST_ROWS, ST_COLS))
+        self._v = state_views(self._st)
+
+    def _view_prop(name):  # noqa: N805 - a helper run at class creation
+        def get(self):
+            return self._v[name]
+
+        def set_(self, value):
+            self._v[name][...] = value
+
+        return property(get, set_)
+
+    q_ref = _view_prop("q_ref")
+    x = _view_prop("x")
+    P = _view_prop("p")
+    chi = _view_prop("chi")
+    qs = _view_prop("qs")
+    s = _view_prop("s")
+    q_hat = _view_prop("q_hat")
+    omega_hat = _view_prop("omega_hat")
+    del _view_prop
+
+    @property
+    def diag(self):
+        return self._v["diag"][:self._N_DIAG]
+
+    @property
+    def last_count(self):
+        c = self._v["cnt"]
+        return int(c[C_LAST_COUNT]) if c[C_STARTED] != 0.0 else None
+
+    @last_count.setter
+    def last_count(self, value):
+        c = self._v["cnt"]
+        c[C_STARTED] = 0.0 if value is None else 1.0
+        c[C_LAST_COUNT] = 0.0 if value is None else float(value)
+
+    @property
+    def n_updates(self):
+        return int(self._v["cnt"][C_N_UPDATES])
+
+    @n_updates.setter
+    def n_updates(self, value):
+        self._v["cnt"][C_N_UPDATES] = value
+
+    @property
+    def reset(self):
+        return bool(self._v["flags"][self._F_RESET])
+
+    @reset.setter
+    def reset(self, value):
+        self._v["flags"][self._F_RESET] = 1.0 if value else 0.0
+
+    @property
+    def n_repairs(self) -> int:
+        return int(self._v["s"][S_REPAIRS])
+
+    @property
+    def dp_norm(self) -> float:
+        return float(self._v["s"][S_DP_NORM])
+
+    def _log_repairs(self, log, what):
+        """Log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding."""
+        s = self._v["s"]
+        n = s[S_REPAIRS]
+        if n > s[S_LOG_AT]:
+            s[S_LOG_AT] = 10 ** math.ceil(math.log10(n + 0.5)) - 1
+            log.warning("%s covariance was not positive definite; repaired (%d so far)", what, int(n))
