@@ -3,6 +3,7 @@
 from pythonfmu import DefaultExperiment
 
 from lct_common.fmu_adapter import VectorSlave
+from plant_src.kernel import S_COUNT as _S_COUNT
 from plant_src.params import PlantParams
 
 _ICD_FIRST = (
@@ -59,6 +60,7 @@ class CubeSatPlant(VectorSlave):
             else:
                 self._params[name] = ("real", self.add_real(name, None, "parameter", desc, v))
         self.core = None
+        self._ticks: dict[float, int] = {}
 
     def _plant_params(self) -> PlantParams:
         kw = {}
@@ -76,6 +78,7 @@ class CubeSatPlant(VectorSlave):
     def start(self):
         from plant_src.plant import CubeSatPlant as Core
 
+        self._ticks = {}
         self.core = Core(self._plant_params())
         # the core writes its outputs straight into the FMU's value array (same layout)
         self._r[self._out] = self.core.out
@@ -85,3 +88,18 @@ class CubeSatPlant(VectorSlave):
     def step(self, t, h):
         self.core.advance(h)
         self.adcs_count = self.core.adcs_count
+        self._ticks[h] = round(h * 1_000_000)  # a step size the core accepted
+
+    def do_step(self, current_time, step_size):
+        # The hot path, once a step size has been accepted by the checked path below: the plant
+        # has no inputs to check, so one step is the core's kernel call and the count.
+        n = None if self._failed else self._ticks.get(step_size)
+        if n is None:
+            return super().do_step(current_time, step_size)
+        core = self.core
+        try:
+            core.advance_ticks(n)
+        except Exception as exc:
+            return self._step_failed(exc, current_time)
+        self.adcs_count = int(core.ist[_S_COUNT])
+        return True
