@@ -95,7 +95,12 @@ def configure_study(p):
     _common(p, "results")
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: 2, or fewer cores)")
     p.add_argument("--no-determined", action="store_true", help="skip the adcs_knowledge=determined table")
-    p.add_argument("--no-consistent", action="store_true", help="skip the filters with the consistent tuning")
+    p.add_argument("--consistent", action="store_true",
+                   help="also run the filters with the tuning consistent with the simulated sensors, beside the "
+                        "paper's (their own table; about a third more work)")
+    p.add_argument("--parts", type=int, default=1,
+                   help="co-simulations per regime over the study system (default 1; more duplicate the plant "
+                        "but keep fewer FMUs per process)")
     p.add_argument("--separate", action="store_true",
                    help="one run of the standard system per result (8 runs) instead of one run of the study "
                         "system per regime; the same numbers, slower")
@@ -108,7 +113,8 @@ def run_study(args) -> int:
     ssp_dir = _prepare(args)
     tasks = study.plan(ssp_dir, args.duration, args.seed, args.tuning, args.adcs_knowledge, args.estimators,
                        args.plant_step, determined_table=not args.no_determined,
-                       consistent_table=not args.no_consistent, separate=args.separate)
+                       consistent_table=args.consistent, separate=args.separate,
+                       parts=args.parts)
     results = study.run_study(tasks, args.out, args.window, jobs=args.jobs)
     if args.separate:
         system = ("`ssp/SystemStructure.ssd` (the plant and the five estimators), one run per result "

@@ -216,6 +216,15 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
                   "plant simulates (estimator parameter `tuning` = 1; the figures are in "
                   "`estimator_src/tuning.py`). Ratios are to the paper's Table 4.", "", t4c, "",
                   percent_theta_md(results, "_consistent"), "", physics_md(results, "_consistent"), ""]
+    else:
+        parts += ["## The filters with the `consistent` tuning: not run", "",
+                  "This study ran the filters with the paper's Table 2 tuning only. `lctsim study --consistent` "
+                  "adds them tuned to the sensors the plant simulates (estimator parameter `tuning` = 1) in the "
+                  "same runs, with their own table here (it is left out of the default study to keep it under "
+                  "a minute on two cores). With that tuning USQUESD, which propagates the rate with the plant's "
+                  "torque, averages the gyro noise and beats propagation by about an order of magnitude, while "
+                  "USQUE still carries the gyro's angle random walk about the field direction and gains little.",
+                  ""]
     t3, far3 = table3_md(results)
     parts += ["## Table 3: runs without reset (convergence study)", "",
               "θ_δp = ‖δp‖ (Eq. 24, the filters' `dp_norm`), and the true error of the same runs. Convergence "

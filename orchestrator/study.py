@@ -1,9 +1,11 @@
 """The paper's study: one co-simulation per regime over the study system, in parallel processes.
 
-The default study is two 800 s runs, ``study_dynamic`` and ``study_nominal``, each over the study
-system of ``orchestrator.ssp_gen.study_components`` (``fmus/study_<regime>.ssp``): one plant and
-every estimator instance the paper's tables need. Each run's recording is then read as several
-*views*, each the columns of one set of components under the estimators' own names, and each
+The default study is four 800 s runs, two per regime (``study_dynamic_1``, ``study_dynamic_2``,
+``study_nominal_1``, ``study_nominal_2``), each over part of the study system of
+``orchestrator.ssp_gen.study_components`` (``fmus/study_<regime>.ssp``): one plant and some of the
+estimator instances the paper's tables need (``parts`` in :func:`plan`; ``parts=1`` runs the whole
+system at once, see :func:`_split_views` for why two are quicker). Each run's recording is then
+read as several *views*, each the columns of one set of components under the estimators' own names, and each
 written and evaluated exactly as a separate run of the standard system would be:
 
 - ``dynamic``, ``nominal``: the five estimators fed with the truth (Table 4, Figures 7, 8, 11, 12);
@@ -96,9 +98,9 @@ def _figures(regime: str) -> list[str]:
 def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_SEED, tuning: str = "paper",
          knowledge: str = "truth", estimators=None, plant_step_s: float | None = None,
          regimes=("dynamic", "nominal"), convergence: bool = True, determined_table: bool = True,
-         consistent_table: bool = True, separate: bool = False) -> list[Task]:
-    """The runs of a study: one per regime over the study system (see the module docstring), or
-    with ``separate`` one run of the standard system per result."""
+         consistent_table: bool = True, separate: bool = False, parts: int = 1) -> list[Task]:
+    """The runs of a study: ``parts`` per regime over the study system (see the module
+    docstring), or with ``separate`` one run of the standard system per result."""
     if separate:
         return plan_separate(ssp_dir, duration_s, seed, tuning, knowledge, estimators, plant_step_s, regimes,
                              convergence, determined_table, consistent_table)
@@ -122,21 +124,55 @@ def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_S
             views.append(View(f"{regime}_consistent", "table4", {**comps, **{f"{f}_consistent": f for f in filters}}))
         if with_convergence:
             views.append(View(f"convergence_{regime}", "convergence", {f"{f}_noreset": f for f in filters}))
-        used = {c for v in views for c in v.components}
-        comps = ["plant"] + [c for c in ssp_gen.study_component_names() if c in used]
-        overrides = {"plant": {"seed": int(seed), "adcs_knowledge": ssp_gen.KNOWLEDGE_CODE[knowledge]}}
         by_name = {c.name: c for c in ssp_gen.study_components()}
-        for c in comps:
-            comp = by_name[c]
-            if not comp.is_filter:
-                continue
-            ov = {"tuning": ssp_gen.TUNING_CODE["consistent" if comp.variant == "consistent" else tuning]}
-            if knowledge == "determined" or comp.variant == "determined":
-                ov["sigma_reset_att"] = ADCS_KNOWLEDGE_ERROR_RAD
-            overrides[c] = ov
-        tasks.append(Task(f"study_{regime}", str(Path(ssp_dir) / f"study_{regime}.ssp"), regime, regime, knowledge,
-                          comps, overrides, duration_s, periods, [], "study", [asdict(v) for v in views]))
+        bins = _split_views(views, parts)
+        for k, part in enumerate(bins):
+            used = {c for v in part for c in v.components}
+            comps = ["plant"] + [c for c in ssp_gen.study_component_names() if c in used]
+            overrides = {"plant": {"seed": int(seed), "adcs_knowledge": ssp_gen.KNOWLEDGE_CODE[knowledge]}}
+            for c in comps:
+                comp = by_name[c]
+                if not comp.is_filter:
+                    continue
+                ov = {"tuning": ssp_gen.TUNING_CODE["consistent" if comp.variant == "consistent" else tuning]}
+                if knowledge == "determined" or comp.variant == "determined":
+                    ov["sigma_reset_att"] = ADCS_KNOWLEDGE_ERROR_RAD
+                overrides[c] = ov
+            name = f"study_{regime}" if len(bins) == 1 else f"study_{regime}_{k + 1}"
+            tasks.append(Task(name, str(Path(ssp_dir) / f"study_{regime}.ssp"), regime, regime, knowledge,
+                              comps, overrides, duration_s, periods, [], "study", [asdict(v) for v in part]))
     return tasks
+
+
+def _split_views(views: list[View], parts: int) -> list[list[View]]:
+    """Deal a regime's views to at most ``parts`` runs of the study system, balancing the number
+    of estimator instances; views that share an instance stay in one run (the main view first).
+
+    Why more than one run per regime: each run simulates the plant again (deterministically:
+    the same numbers), but a process stepping 15 pythonfmu FMUs was measured twice as slow per
+    FMU step as one stepping 8 (the interpreter's working set outgrows the caches), so two
+    runs of ~8 FMUs per regime finish the study sooner on two cores than one run of 15."""
+    if parts < 1:
+        raise ValueError(f"parts must be at least 1, got {parts}")
+    groups: list[list[View]] = []
+    for v in views:
+        for g in groups:
+            if any(set(v.components) & set(w.components) for w in g):
+                g.append(v)
+                break
+        else:
+            groups.append([v])
+
+    def size(vs):
+        return len({c for w in vs for c in w.components})
+
+    bins: list[list[View]] = [[] for _ in range(min(parts, len(groups)))]
+    for g in sorted(groups, key=lambda g: (-size(g), views.index(g[0]))):
+        min(bins, key=size).extend(g)
+    bins.sort(key=lambda b: min(views.index(v) for v in b))
+    for b in bins:
+        b.sort(key=views.index)
+    return bins
 
 
 def plan_separate(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_SEED,
