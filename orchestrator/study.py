@@ -1,11 +1,10 @@
 """The paper's study: one co-simulation per regime over the study system, in parallel processes.
 
-The default study is four 800 s runs, two per regime (``study_dynamic_1``, ``study_dynamic_2``,
-``study_nominal_1``, ``study_nominal_2``), each over part of the study system of
-``orchestrator.ssp_gen.study_components`` (``fmus/study_<regime>.ssp``): one plant and some of the
-estimator instances the paper's tables need (``parts`` in :func:`plan`; ``parts=1`` runs the whole
-system at once, see :func:`_split_views` for why two are quicker). Each run's recording is then
-read as several *views*, each the columns of one set of components under the estimators' own names, and each
+The default study is two 800 s runs, ``study_dynamic`` and ``study_nominal``, each over the study
+system of ``orchestrator.ssp_gen.study_components`` (``fmus/study_<regime>.ssp``): one plant and
+every estimator instance the paper's tables need (with ``parts`` > 1 in :func:`plan`, a regime's
+instances are dealt to that many runs instead, see :func:`_split_views`). Each run's recording is
+then read as several *views*, each the columns of one set of components under the estimators' own names, and each
 written and evaluated exactly as a separate run of the standard system would be:
 
 - ``dynamic``, ``nominal``: the five estimators fed with the truth (Table 4, Figures 7, 8, 11, 12);
@@ -148,10 +147,9 @@ def _split_views(views: list[View], parts: int) -> list[list[View]]:
     """Deal a regime's views to at most ``parts`` runs of the study system, balancing the number
     of estimator instances; views that share an instance stay in one run (the main view first).
 
-    Why more than one run per regime: each run simulates the plant again (deterministically:
-    the same numbers), but a process stepping 15 pythonfmu FMUs was measured twice as slow per
-    FMU step as one stepping 8 (the interpreter's working set outgrows the caches), so two
-    runs of ~8 FMUs per regime finish the study sooner on two cores than one run of 15."""
+    Each run simulates the plant again (deterministically: the same numbers). On a machine with
+    more cores than regimes, more parts use them; on two cores one part per regime was as quick
+    or quicker (measured on this project's 2-core machine), so the default is one."""
     if parts < 1:
         raise ValueError(f"parts must be at least 1, got {parts}")
     groups: list[list[View]] = []
