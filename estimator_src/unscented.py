@@ -405,3 +405,21 @@ class FilterState:
         if n > s[S_LOG_AT]:
             s[S_LOG_AT] = 10 ** math.ceil(math.log10(n + 0.5)) - 1
             log.warning("%s covariance was not positive definite; repaired (%d so far)", what, int(n))
+
+
+@njit
+def reset_attitude(q_ref, q_hat, x, p, q_adcs, sigma_reset_att_sq):
+    """The attitude part of both filters' reset at an ADCS update: ``q_ref = q_hat = q_adcs``,
+    ``dp = 0``, the attitude block of ``P`` set to ``sigma_reset_att^2 I`` and its cross terms
+    zeroed (the update's own uncertainty; see ``estimator_src.usque``)."""
+    for i in range(4):
+        q_ref[i] = q_adcs[i]
+        q_hat[i] = q_adcs[i]
+    x[0] = 0.0
+    x[1] = 0.0
+    x[2] = 0.0
+    p[:3, :] = 0.0
+    p[:, :3] = 0.0
+    p[0, 0] = sigma_reset_att_sq
+    p[1, 1] = sigma_reset_att_sq
+    p[2, 2] = sigma_reset_att_sq

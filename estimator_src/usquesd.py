@@ -103,6 +103,7 @@ from estimator_src.unscented import (
     kernel_views,
     measurement_update_ws,
     predicted_moments,
+    reset_attitude,
     to_local_errors,
 )
 from lct_common.attitude import dp_mult_into, normalize_into, rotate_t, rotvec_step_t
@@ -245,18 +246,7 @@ def usquesd_on_update(st, q_adcs, omega_adcs):
     """The reset at an ADCS update (module docstring) on the state buffer."""
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
         kernel_views(st))
-    for i in range(4):
-        q_ref[i] = q_adcs[i]
-        q_hat[i] = q_adcs[i]
-    x[0] = 0.0
-    x[1] = 0.0
-    x[2] = 0.0
-    p[:3, :] = 0.0
-    p[:, :3] = 0.0
-    sr2 = par[P_SR2]
-    p[0, 0] = sr2
-    p[1, 1] = sr2
-    p[2, 2] = sr2
+    reset_attitude(q_ref, q_hat, x, p, q_adcs, par[P_SR2])
     if flags[F_RESET_RATE] != 0.0:
         sro2 = par[P_SRO2]
         for i in range(3):
