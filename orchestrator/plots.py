@@ -123,7 +123,10 @@ def fig10(conv_nominal, path: Path) -> Path:
         a.set_xlabel("time [s]")
         a.set_ylabel("$\\sqrt{\\mathrm{tr}\\,P_{block}}$")
         a.grid(alpha=0.3, which="both")
-        a.legend(loc="upper right")
+        if a.get_legend_handles_labels()[0]:
+            a.legend(loc="upper right")
+        else:
+            a.text(0.5, 0.5, "not run", transform=a.transAxes, ha="center", va="center", color="gray")
     fig.suptitle("Figure 10: square roots of the traces of the sub-covariances, nominal regime, no reset")
     fig.tight_layout()
     return _save(fig, path)
