@@ -49,31 +49,44 @@ def write_json(path: Path, obj) -> Path:
     return path
 
 
-def _npy_member(column: np.ndarray, level: int) -> tuple[int, int, bytes]:
-    """One column as a ``.npy`` member: (CRC-32, size, raw deflate data)."""
+_PROBE_BYTES = 1 << 17
+_STORE_ABOVE = 0.9
+"""A column whose first 128 KiB deflate to more than this fraction is stored uncompressed: the
+noise-like columns (gyro, magnetometer, the filters' rates) gain under 10 % from deflate and
+took half of the compression time."""
+
+
+def _npy_member(column: np.ndarray, level: int) -> tuple[int, int, bytes, int]:
+    """One column as a ``.npy`` member: (CRC-32, size, data, zip method: 8 deflate, 0 stored)."""
     buf = io.BytesIO()
     np.lib.format.write_array(buf, np.ascontiguousarray(column), allow_pickle=False)
     raw = buf.getvalue()
+    if len(raw) > 4 * _PROBE_BYTES:
+        probe = zlib.compressobj(level, zlib.DEFLATED, -15)
+        head = probe.compress(raw[:_PROBE_BYTES]) + probe.flush()
+        if len(head) > _STORE_ABOVE * _PROBE_BYTES:
+            return zlib.crc32(raw), len(raw), raw, 0
     co = zlib.compressobj(level, zlib.DEFLATED, -15)
-    return zlib.crc32(raw), len(raw), co.compress(raw) + co.flush()
+    return zlib.crc32(raw), len(raw), co.compress(raw) + co.flush(), 8
 
 
-def _write_zip(path: Path, members: list[tuple[str, int, int, bytes]]) -> None:
-    """A deflated zip archive of ``(name, crc, size, deflate data)`` members, every timestamp at
-    1980-01-01 00:00 (what ``zipfile`` writes for ``_EPOCH``), no zip64 (members < 4 GiB)."""
+def _write_zip(path: Path, members: list[tuple[str, int, int, bytes, int]]) -> None:
+    """A zip archive of ``(name, crc, size, data, method)`` members (method 8 deflate, 0 stored),
+    every timestamp at 1980-01-01 00:00 (what ``zipfile`` writes for ``_EPOCH``), no zip64
+    (members < 4 GiB)."""
     dos_time, dos_date = 0, (1 << 5) | 1
     with open(path, "wb") as f:
         central = []
-        for name, crc, size, data in members:
+        for name, crc, size, data, method in members:
             if size >= 0xFFFFFFFF or len(data) >= 0xFFFFFFFF:
                 raise ValueError(f"{name}: member too large for a zip without zip64")
             bname = name.encode()
             offset = f.tell()
-            f.write(struct.pack("<IHHHHHIIIHH", 0x04034B50, 20, 0, 8, dos_time, dos_date, crc, len(data), size,
+            f.write(struct.pack("<IHHHHHIIIHH", 0x04034B50, 20, 0, method, dos_time, dos_date, crc, len(data), size,
                                 len(bname), 0))
             f.write(bname)
             f.write(data)
-            central.append(struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, (3 << 8) | 20, 20, 0, 8, dos_time,
+            central.append(struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, (3 << 8) | 20, 20, 0, method, dos_time,
                                        dos_date, crc, len(data), size, len(bname), 0, 0, 0, 0, 0o644 << 16, offset)
                            + bname)
         cd_offset = f.tell()

@@ -41,3 +41,21 @@ def test_views_share_compressed_columns(tmp_path):
         np.testing.assert_array_equal(z["time"], rows[:, 0])
     plain = recorder.write_npz(tmp_path / "plain.npz", ["time", "usque.q"], rows[:, [0, 2]])
     assert plain.read_bytes() == view.read_bytes()
+
+
+def test_noise_columns_are_stored_and_smooth_ones_deflated(tmp_path):
+    n = 200_000  # 1.6 MB per column: above the size from which a column may be stored
+    rng = np.random.default_rng(5)
+    rows = np.column_stack([np.arange(n) * 0.005, rng.normal(size=n), np.repeat(np.arange(n // 200.0), 200)])
+    cols = ["time", "plant.omega_gyro[1]", "plant.adcs_count"]
+    path = recorder.write_npz(tmp_path / "mixed.npz", cols, rows)
+    with zipfile.ZipFile(path) as zf:
+        assert zf.testzip() is None
+        kind = {i.filename: i.compress_type for i in zf.infolist()}
+        # white noise in float64 does not deflate; a time axis and a held counter do
+        assert kind["plant.omega_gyro[1].npy"] == zipfile.ZIP_STORED
+        assert kind["time.npy"] == kind["plant.adcs_count.npy"] == zipfile.ZIP_DEFLATED
+        assert zf.getinfo("plant.adcs_count.npy").compress_size < 0.1 * n * 8
+    with np.load(path) as z:
+        for j, c in enumerate(cols):
+            np.testing.assert_array_equal(z[c], rows[:, j])
