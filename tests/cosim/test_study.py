@@ -28,6 +28,9 @@ def test_every_parameter_of_the_set_reached_a_component(short_run):
 
 
 def test_filters_beat_discretization_by_an_order_of_magnitude(short_run):
+    """Over 10-60 s, while the nominal satellite still damps its initial 0.01 rad/s per axis, and in
+    the dynamic tumble. (Over the paper's window, 200-800 s, the nominal regime gives only ~3x: the
+    report's physics check explains why; ``test_full_study`` runs it.)"""
     regime, _, t4 = short_run
     d = t4["discretization"]["rmse_theta_deg"]
     for f in ("usque", "usquesd"):
