@@ -84,20 +84,30 @@ SIMPLE_SIZE = 11
 """Slots: q_hat (4), omega_hat (3), started flag, last adcs_count, number of updates, reset flag."""
 
 
+assert (S_LAST_COUNT, S_N_UPDATES) == (S_STARTED + 1, S_STARTED + 2)  # the counter block of update_taken
+
+
 @njit
-def update_due(st, count):
-    """The ADCS-update detection of :meth:`EstimatorCore.step` on a simple state buffer: True when the
-    core must take the update now (first step with ``count > 0``, or a changed count, and ``reset``)."""
-    reset = st[S_RESET] != 0.0
-    if st[S_STARTED] == 0.0:
-        st[S_STARTED] = 1.0
-        st[S_LAST_COUNT] = count
+def update_taken(cnt, reset, count):
+    """The ADCS-update detection of :meth:`EstimatorCore.step`, compiled, on a counter block
+    ``cnt = [started, last count, number of updates]``: True when the core must take the update now
+    (first step with ``count > 0``, or a changed count, and ``reset``). Every core's compiled step
+    uses it (the filters' ``R_CNT`` row, the simple cores' ``S_STARTED`` slots)."""
+    if cnt[0] == 0.0:
+        cnt[0] = 1.0
+        cnt[1] = count
         return reset and count > 0
-    if count != st[S_LAST_COUNT]:
-        st[S_LAST_COUNT] = count
-        st[S_N_UPDATES] += 1.0
+    if count != cnt[1]:
+        cnt[1] = count
+        cnt[2] += 1.0
         return reset
     return False
+
+
+@njit
+def update_due(st, count):
+    """:func:`update_taken` on a simple state buffer."""
+    return update_taken(st[S_STARTED:S_STARTED + 3], st[S_RESET] != 0.0, count)
 
 
 class EstimatorCore:

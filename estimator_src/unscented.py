@@ -56,7 +56,7 @@ ST_ROWS = _r
 # which the next warning is due; ``cnt``: the ADCS-update bookkeeping of estimator_src.base.EstimatorCore
 # (started flag, last adcs_count, number of updates)
 S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED, S_LOG_AT = range(5)
-C_STARTED, C_LAST_COUNT, C_N_UPDATES = range(3)
+C_STARTED, C_LAST_COUNT, C_N_UPDATES = range(3)  # the counter block of estimator_src.base.update_taken
 
 
 def state_views(st):

@@ -63,13 +63,11 @@ from estimator_src.base import (
     EstimatorCore,
     fmu_inputs_ok,
     fmu_write_outputs,
+    update_taken,
 )
 from estimator_src.tuning import CONSISTENT, DYNAMIC, UsqueTuning, usque_tuning
 from estimator_src.unscented import (
     A_GRP,
-    C_LAST_COUNT,
-    C_N_UPDATES,
-    C_STARTED,
     F_GRP,
     N_SIGMA,
     R_CNT,
@@ -193,18 +191,8 @@ def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
     """``EstimatorCore.step`` compiled: the ADCS-update detection and reset (estimator_src.base), then
     :func:`usque_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged."""
     s = st[R_S]
-    c = st[R_CNT]
-    reset = st[R_FLAGS, F_RESET] != 0.0
-    if c[C_STARTED] == 0.0:
-        c[C_STARTED] = 1.0
-        c[C_LAST_COUNT] = count
-        if reset and count > 0:
-            usque_on_update(st, q_adcs)
-    elif count != c[C_LAST_COUNT]:
-        c[C_LAST_COUNT] = count
-        c[C_N_UPDATES] += 1.0
-        if reset:
-            usque_on_update(st, q_adcs)
+    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
+        usque_on_update(st, q_adcs)
     usque_advance(st, h, omega_L, b_magn_L, b_N)
     return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else 0
 
