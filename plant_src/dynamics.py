@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from lct_common.attitude import rotate_t
 from lct_common.jit import njit
 
 
@@ -61,23 +62,12 @@ def derivative(x, inertia, inertia_inv, w_axes, tau_m, tau_const_b, m_dipole_b, 
         tz -= w_axes[2, i] * tau_m[i]
         dx[7 + i] = tau_m[i]
     if with_env:
-        # attitude matrix of the stage (inertial to body)
-        a00 = q1 * q1 - q2 * q2 - q3 * q3 + q4 * q4
-        a01 = 2.0 * (q1 * q2 + q3 * q4)
-        a02 = 2.0 * (q1 * q3 - q2 * q4)
-        a10 = 2.0 * (q1 * q2 - q3 * q4)
-        a11 = -q1 * q1 + q2 * q2 - q3 * q3 + q4 * q4
-        a12 = 2.0 * (q2 * q3 + q1 * q4)
-        a20 = 2.0 * (q1 * q3 + q2 * q4)
-        a21 = 2.0 * (q2 * q3 - q1 * q4)
-        a22 = -q1 * q1 - q2 * q2 + q3 * q3 + q4 * q4
+        # position and field in the stage's body axes (its quaternion is not quite unit: A(q)/|q|^2)
         nq = q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4
-        rbx = (a00 * r_n[0] + a01 * r_n[1] + a02 * r_n[2]) / nq
-        rby = (a10 * r_n[0] + a11 * r_n[1] + a12 * r_n[2]) / nq
-        rbz = (a20 * r_n[0] + a21 * r_n[1] + a22 * r_n[2]) / nq
-        bbx = (a00 * b_n[0] + a01 * b_n[1] + a02 * b_n[2]) / nq
-        bby = (a10 * b_n[0] + a11 * b_n[1] + a12 * b_n[2]) / nq
-        bbz = (a20 * b_n[0] + a21 * b_n[1] + a22 * b_n[2]) / nq
+        rbx, rby, rbz = rotate_t(q1, q2, q3, q4, r_n[0], r_n[1], r_n[2])
+        rbx, rby, rbz = rbx / nq, rby / nq, rbz / nq
+        bbx, bby, bbz = rotate_t(q1, q2, q3, q4, b_n[0], b_n[1], b_n[2])
+        bbx, bby, bbz = bbx / nq, bby / nq, bbz / nq
         rn2 = rbx * rbx + rby * rby + rbz * rbz
         c = 3.0 * mu / (rn2 * rn2 * math.sqrt(rn2))
         irx = inertia[0, 0] * rbx + inertia[0, 1] * rby + inertia[0, 2] * rbz

@@ -471,36 +471,23 @@ def do_adcs(x, t_s, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, a
     # control
     mode = pi[I_MODE]
     h_w = x[7:11].copy()
-    if mode == 1:
-        a_ln = lvlh_matrix(r_n, v_n)
-        u = pointing_law(a_det, w_det, a_ln, pf[F_N], inertia, pf[F_K1], pf[F_K2], pi[I_GAINFORM])
-        tau = wheel_torques(
-            u,
-            w_det,
-            h_w,
-            w_axes,
-            w_pinv,
-            pf[F_TAUMAX],
-            pf[F_HMAX],
-            period,
-            rn[18:22],
-            pf[F_TAUNOISE],
-            True,
-        )
-        for c in range(4):
-            aux[A_TAU + c] = tau[c]
-        for c in range(3):
-            aux[A_MTQ + c] = 0.0
-    elif mode == 2:
-        if ist[S_BPREV] != 0:
-            m = bdot_dipole(b_meas, aux[A_BPREV : A_BPREV + 3], period, pf[F_KBDOT], pf[F_MMAX])
+    if mode == 1 or mode == 2:
+        if mode == 1:
+            a_ln = lvlh_matrix(r_n, v_n)
+            u = pointing_law(a_det, w_det, a_ln, pf[F_N], inertia, pf[F_K1], pf[F_K2], pi[I_GAINFORM])
+            for c in range(3):
+                aux[A_MTQ + c] = 0.0
         else:
-            m = np.zeros(3)
-        ist[S_BPREV] = 1
-        for c in range(3):
-            aux[A_BPREV + c] = b_meas[c]
-            aux[A_MTQ + c] = m[c]
-        u = -pf[F_KRD] * (inertia @ w_det)
+            if ist[S_BPREV] != 0:
+                m = bdot_dipole(b_meas, aux[A_BPREV : A_BPREV + 3], period, pf[F_KBDOT], pf[F_MMAX])
+            else:
+                m = np.zeros(3)
+            ist[S_BPREV] = 1
+            for c in range(3):
+                aux[A_BPREV + c] = b_meas[c]
+                aux[A_MTQ + c] = m[c]
+            u = -pf[F_KRD] * (inertia @ w_det)
+        # pointing also cancels the wheels' gyroscopic torque, detumbling does not (wheel_torques)
         tau = wheel_torques(
             u,
             w_det,
@@ -512,7 +499,7 @@ def do_adcs(x, t_s, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, a
             period,
             rn[18:22],
             pf[F_TAUNOISE],
-            False,
+            mode == 1,
         )
         for c in range(4):
             aux[A_TAU + c] = tau[c]
