@@ -70,6 +70,7 @@ def fig_plant(run, regime: str, path: Path, number: int) -> Path:
 def fig9(conv_nominal, conv_dynamic, path: Path, filters=("usque", "usquesd")) -> Path:
     """Figure 9: USQUE without reset against the truth (nominal above, dynamic below)."""
     fig, axes = plt.subplots(2, 2, figsize=(12, 7.5), gridspec_kw={"width_ratios": [1.6, 1]})
+    legend_ax = None  # the quaternion legend goes on the first panel that has a run
     for row, (run, regime) in enumerate(((conv_nominal, "nominal"), (conv_dynamic, "dynamic"))):
         aq, ae = axes[row]
         if run is None:
@@ -81,11 +82,14 @@ def fig9(conv_nominal, conv_dynamic, path: Path, filters=("usque", "usquesd")) -
         q_true = run.block("plant.q_true", 4)
         q_hat = run.block("usque.q_hat", 4)
         q_hat = q_hat * np.where(np.einsum("ij,ij->i", q_hat, q_true) < 0, -1.0, 1.0)[:, None]
+        first = legend_ax is None
         for i in range(4):
             aq.plot(t[s], q_true[s, i], color=Q_COLORS[i], lw=1.6, alpha=0.45,
-                    label=f"$q_{i + 1}$ true" if row == 0 else None)
+                    label=f"$q_{i + 1}$ true" if first else None)
             aq.plot(t[s], q_hat[s, i], color=Q_COLORS[i], lw=0.8, ls="--",
-                    label=f"$\\hat q_{i + 1}$ USQUE" if row == 0 else None)
+                    label=f"$\\hat q_{i + 1}$ USQUE" if first else None)
+        if first:
+            legend_ax = aq
         aq.set_ylabel("quaternion [-]")
         aq.set_title(f"{regime} regime, USQUE without reset")
         aq.grid(alpha=0.3)
@@ -98,7 +102,8 @@ def fig9(conv_nominal, conv_dynamic, path: Path, filters=("usque", "usquesd")) -
         ae.set_title(f"{regime}: attitude error without reset")
         ae.grid(alpha=0.3, which="both")
         ae.legend(loc="upper right")
-    axes[0][0].legend(loc="upper right", ncol=4, fontsize=7)
+    if legend_ax is not None:
+        legend_ax.legend(loc="upper right", ncol=4, fontsize=7)
     for a in axes[1]:
         a.set_xlabel("time [s]")
     fig.suptitle("Figure 9: convergence of the filters' quaternions to the true ones (no reset)")

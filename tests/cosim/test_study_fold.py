@@ -57,13 +57,21 @@ def _compare(separate_dir, folded_dir, names):
 
 
 @pytest.mark.parametrize("options", [{}, {"estimators": ["propagation", "usque"], "tuning": "consistent",
-                                          "knowledge": "determined", "regimes": ("nominal",)}],
-                         ids=["default", "usque-consistent-determined"])
+                                          "knowledge": "determined", "regimes": ("nominal",)},
+                                     {"parts": 2, "regimes": ("dynamic",)}],
+                         ids=["default", "usque-consistent-determined", "two-parts"])
 def test_folded_study_equals_the_separate_runs(ssp_dir, tmp_path, options):
     kw = {"duration_s": DURATION_S, **options}
     separate = study.plan(ssp_dir, separate=True, **kw)
     folded = study.plan(ssp_dir, **kw)
-    assert len(folded) == len(kw.get("regimes", ("dynamic", "nominal")))
+    assert len(folded) == len(kw.get("regimes", ("dynamic", "nominal"))) * kw.get("parts", 1)
+    if kw.get("parts", 1) > 1:
+        # each instance runs once; views that share instances (the consistent view reuses the main
+        # view's discretization and propagation) stay in one run
+        comps = [c for t in folded for c in t.components if c != "plant"]
+        assert len(comps) == len(set(comps))
+        (main,) = [t for t in folded if any(v["name"] == "dynamic" for v in t.views)]
+        assert "dynamic_consistent" in [v["name"] for v in main.views]
     names = sorted(t.name for t in separate)
     assert sorted(v.name for t in folded for v in t.result_views()) == names
     rs = study.run_study(separate, tmp_path / "separate", WINDOW_S, show_progress=False)
