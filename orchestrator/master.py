@@ -458,6 +458,22 @@ def _schedule(cfg, system, specs, sources, conns, stop_time_s) -> dict:
             "n_rows": n_ticks // rec_period + 1, "src_real": src_real, "src_int": src_int, "columns": columns}
 
 
+def _sink_inputs(spec, inst, conns, real_pos, int_pos):
+    """The connections into ``spec``: ``(position of the source value, value reference)`` lists for
+    its Real and its Integer inputs; ``real_pos``/``int_pos`` map (source, connector) to where the
+    master keeps that source value."""
+    types = dict(spec.inputs)
+    rin, iin = [], []
+    for se, sc, ee, ec in conns:
+        if ee != spec.name:
+            continue
+        if types.get(ec, "Real") == "Real":
+            rin.append((real_pos(se, sc), inst.vr(ec)))
+        else:
+            iin.append((int_pos(se, sc), inst.vr(ec)))
+    return rin, iin
+
+
 def _loop(cfg, system, specs, sources, conns, inst, meta, plan, alloc=np.zeros, published=None,
           poll=None) -> Recording:
     """The main loop over ``specs`` (the sources and the sinks of this process). ``alloc`` makes
@@ -513,15 +529,7 @@ def _loop(cfg, system, specs, sources, conns, inst, meta, plan, alloc=np.zeros, 
     sink_sets = {}
     for s in sink_specs:
         i = inst[s.name]
-        rin, iin = [], []
-        types = dict(s.inputs)
-        for se, sc, ee, ec in conns:
-            if ee != s.name:
-                continue
-            if types.get(ec, "Real") == "Real":
-                rin.append((real_key[(se, sc)], i.vr(ec)))
-            else:
-                iin.append((int_key[(se, sc)], i.vr(ec)))
+        rin, iin = _sink_inputs(s, i, conns, lambda se, sc: real_key[(se, sc)], lambda se, sc: int_key[(se, sc)])
         rin.sort()  # by position in the scratch row (the set's value order follows it)
         ridx = np.array([a for a, _ in rin], dtype=np.intp)
         ivals = np.zeros(len(iin), dtype=np.int32)
@@ -950,6 +958,9 @@ def _worker_run(cfg, job, plan, main_ctr, src, out, ctr) -> dict:
         period, rec_period, t0_ticks = plan["period"], plan["rec_period"], plan["t0_ticks"]
         n_rows = plan["n_rows"]
         where = {name: j for j, name in enumerate(job["main_columns"])}
+
+        def col_of(source, connector):   # a source value's column in the shared recording
+            return where[f"{source}.{connector}"]
         conns = [cn for cn in system.connections if cn[2] in job["names"]]
         reads, sets = [], {}
         col = 0
@@ -967,12 +978,7 @@ def _worker_run(cfg, job, plan, main_ctr, src, out, ctr) -> dict:
             reads.append((i, i.component, addr(np.array([i.vr(n) for n in outs], dtype=np.uint32)),
                           out_addr + col * 8, len(outs)))
             col += len(outs)
-            types = dict(s.inputs)
-            rin, iin = [], []
-            for se, sc, ee, ec in conns:
-                if ee != s.name:
-                    continue
-                (rin if types.get(ec, "Real") == "Real" else iin).append((where[f"{se}.{sc}"], i.vr(ec)))
+            rin, iin = _sink_inputs(s, i, conns, col_of, col_of)
             rvals, ivals = np.zeros(len(rin)), np.zeros(len(iin), dtype=np.int32)
             rvr = np.array([b for _, b in rin], dtype=np.uint32)
             ivr = np.array([b for _, b in iin], dtype=np.uint32)
