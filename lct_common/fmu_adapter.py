@@ -23,7 +23,9 @@ What the base class does for every FMU:
   error-level log message that names the variable (or the exception) and the simulation time,
   never as a crash of the host; a bad parameter is logged at initialisation and refuses every
   step (no exception ever reaches pythonfmu: see ``exit_initialization_mode``);
-- ``fmi2Reset`` returns the instance to its start values and rebuilds the core;
+- ``fmi2Reset`` needs nothing here: pythonfmu 0.7.0 answers it by creating the slave anew (its
+  wrapper never calls a Python ``reset``), so start values and core come back with the new
+  instance (``lctsim check`` tests it);
 - batched ``fmi2SetReal``/``fmi2GetReal`` of increasing references (what the master sends) are one
   ``struct.pack_into`` into / one ``tolist`` or ``struct.unpack_from`` of the value array.
 
@@ -80,8 +82,6 @@ class VectorSlave(Fmi2Slave):
         self.license = VectorSlave.license
         self._r = np.zeros(_CAPACITY)
         self._is_real = np.zeros(_CAPACITY, dtype=bool)
-        self._real_starts: dict[int, float] = {}
-        self._other_starts: dict[str, object] = {}
         self._inputs: list[tuple[str, slice]] = []
         self._quat_inputs: list[tuple[str, slice]] = []
         self._failed = False
@@ -112,7 +112,6 @@ class VectorSlave(Fmi2Slave):
                 kw["initial"] = Fmi2Initial.exact
             self._r[vr] = starts[k]
             self._is_real[vr] = True
-            self._real_starts[vr] = float(starts[k])
             self.register_variable(
                 Real(full, start=float(starts[k]), getter=self._getter(vr), setter=self._setter(vr), **kw),
                 nested=False,
@@ -148,7 +147,6 @@ class VectorSlave(Fmi2Slave):
         if causality == "output":
             kw["initial"] = Fmi2Initial.exact
         setattr(self, name, cast(start))
-        self._other_starts[name] = cast(start)
         if cls is Integer:
             self._int_names[len(self.vars)] = name
         self.register_variable(cls(name, start=cast(start), **kw), nested=False)
@@ -183,15 +181,6 @@ class VectorSlave(Fmi2Slave):
             self._init_error = f"initialisation failed: {exc}"
             self._error(self._init_error)
             self._failed = True
-
-    def reset(self):
-        """fmi2Reset: start values back, core rebuilt on the next initialisation."""
-        for vr, v in self._real_starts.items():
-            self._r[vr] = v
-        for name, v in self._other_starts.items():
-            setattr(self, name, v)
-        self._failed = False
-        self._init_error = None
 
     def do_step(self, current_time, step_size):
         if self._failed:
@@ -428,10 +417,6 @@ class EstimatorSlave(VectorSlave):
                    "ndiag": diag.stop - diag.start if diag is not None else 0}
             lay = self.core.fmu_layout(idx, runs, quats)
             self._fast = (kernel, r, state, lay)
-
-    def reset(self):
-        self._fast = None
-        super().reset()
 
     _fast = None
     """``(kernel, value array, core state, layout)`` of the compiled FMU step, or None."""

@@ -112,7 +112,8 @@ def test_bad_step_size_and_error_state(samples):
     assert sl.core.n_repairs == 1 and np.isfinite(sl.get_real(vout)).all()
 
     # an exception inside the compiled step is logged, never raised, and puts the instance in the
-    # error state: every further step is refused until reset
+    # error state: every further step is refused (fmi2Reset makes a new instance: pythonfmu 0.7.0
+    # creates the slave anew, which lctsim check's reset check covers)
     def broken(*args):
         raise ValueError("covariance not positive definite after repair")
 
@@ -122,10 +123,6 @@ def test_bad_step_size_and_error_state(samples):
     assert any("ValueError in step" in m for m in sl.logged)
     assert sl.do_step(3 * DT, DT) is False
     assert any("error state" in m for m in sl.logged)
-    type(sl).reset(sl)  # fmi2Reset (the instance attribute "reset" is the Boolean parameter)
-    sl.enter_initialization_mode()
-    sl.exit_initialization_mode()
-    assert sl._fast is not None and sl.do_step(0.0, DT) is True
 
 
 def test_set_and_get_real_batched_and_scattered():
