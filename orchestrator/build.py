@@ -9,8 +9,19 @@ class name is the FMU's model identifier (ICD). Beside it, ``<ModelIdentifier>.m
 - the package the script belongs to (``plant_src`` or ``estimator_src``) without its ``fmu/``
   folder and caches.
 
-A build is skipped when a digest of all these inputs (and the pythonfmu version) equals the one
-recorded for the existing ``.fmu`` in ``fmus/.build-state.json``.
+pythonfmu's builder packs the FMU (model description, resources, its Python runtime); then
+:func:`install_python_wrapper` puts the project's own FMI 2.0 binary (``orchestrator/wrapper/
+fmi2_python.c``, compiled here with the system ``cc`` against this Python's libpython) in place of
+pythonfmu's generic one, and the FMU's ``documentation/host.md`` says what a tool needs
+(:mod:`orchestrator.runtime`). Why a binary of our own: pythonfmu 0.7.0's C++ wrapper turns any
+Python exception into fmi2Fatal and releases the instance's Python objects twice (a later crash of
+the host), cannot return fmi2Error from a refused initialisation, needs ``LD_PRELOAD`` of libpython
+in non-Python hosts and finalises the interpreter at unload (an abort at exit once scipy is
+loaded); none of that can be mended from the Python side. Only Linux x86-64 is built.
+
+A build is skipped when a digest of all these inputs (the pythonfmu version, the wrapper's source,
+the Python and the run-time packages included) equals the one recorded for the existing ``.fmu``
+in ``fmus/.build-state.json``.
 """
 
 from __future__ import annotations
@@ -18,8 +29,10 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+import subprocess
 import sys
 import tempfile
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +41,7 @@ FMU_DIR = ROOT / "fmus"
 PACKAGES = ("plant_src", "estimator_src")
 SHARED = ("lct_common",)
 _IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "fmu", "*.egg-info")
+WRAPPER_SOURCE = ROOT / "orchestrator" / "wrapper" / "fmi2_python.c"
 
 
 @dataclass(frozen=True)
@@ -82,8 +96,11 @@ def _stage(src: FmuSource, stage: Path) -> list[Path]:
 def _digest(src: FmuSource, staged: list[Path]) -> str:
     import pythonfmu
 
+    from orchestrator.runtime import host_documentation
+
     h = hashlib.sha256(pythonfmu.__version__.encode())
-    paths = [src.script] + ([src.readme] if src.readme else [])
+    h.update(host_documentation(src.model_identifier).encode())  # the Python and package versions
+    paths = [src.script, WRAPPER_SOURCE] + ([src.readme] if src.readme else [])
     for d in staged:
         paths += sorted(p for p in d.rglob("*") if p.is_file())
     for p in paths:
@@ -111,11 +128,14 @@ def build_one(src: FmuSource, force: bool = False) -> tuple[Path, bool]:
         digest = _digest(src, staged)
         if not force and src.fmu_path.exists() and state.get(src.model_identifier) == digest:
             return src.fmu_path, False
-        doc = None
+        doc = tmp / "doc"
+        doc.mkdir()
         if src.readme:
-            doc = tmp / "doc"
-            doc.mkdir()
             shutil.copy2(src.readme, doc / "README.md")
+        from orchestrator.runtime import host_documentation
+
+        (doc / "host.md").write_text(host_documentation(src.model_identifier))
+        wrapper = compile_python_wrapper(tmp / "wrapper")
         out = tmp / "out"
         # The builder imports the script to write the model description: let it find the
         # staged packages first, exactly as the FMU will.
@@ -133,11 +153,56 @@ def build_one(src: FmuSource, force: bool = False) -> tuple[Path, bool]:
                     del sys.modules[name]
         if Path(built).name != src.fmu_path.name:
             raise RuntimeError(f"pythonfmu named the FMU {Path(built).name}, expected {src.fmu_path.name}")
+        install_python_wrapper(Path(built), src.model_identifier, wrapper)
         shutil.move(built, src.fmu_path)  # whole file or nothing: no half-written FMU in fmus/
     state = _load_state()
     state[src.model_identifier] = digest
     (FMU_DIR / ".build-state.json").write_text(json.dumps(state, indent=1, sort_keys=True))
     return src.fmu_path, True
+
+
+def compile_python_wrapper(out_dir: Path) -> Path:
+    """Compile the FMI 2.0 binary of the Python FMUs (``WRAPPER_SOURCE``) with ``cc`` into ``out_dir``.
+
+    Linked against this Python's shared libpython with an rpath (no preload needed), marked
+    nodelete (a host's dlclose leaves the embedded interpreter in place), every symbol hidden but
+    the fmi2 functions; ``PYTHONHOME`` defaults to this Python's ``sys.base_prefix``."""
+    import fmpy
+
+    from orchestrator.runtime import python_build
+
+    py = python_build()
+    if not py["shared"]:
+        raise RuntimeError(f"{sys.executable} has no shared libpython (configure --enable-shared): "
+                           "the FMUs' binary links against it")
+    cc = shutil.which("cc")
+    if cc is None:
+        raise RuntimeError("no C compiler (cc) on PATH: it builds the FMUs' binary")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lib = out_dir / "fmi2_python.so"
+    home = py["base_prefix"].replace("\\", "\\\\").replace('"', '\\"')
+    cmd = [cc, "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC", "-fvisibility=hidden",
+           f"-I{py['include']}", f"-I{Path(fmpy.__file__).parent / 'c-code'}", f'-DLCT_PYTHON_HOME="{home}"',
+           str(WRAPPER_SOURCE), f"-L{py['libdir']}", f"-lpython{py['ldversion']}", f"-Wl,-rpath,{py['libdir']}",
+           "-Wl,-z,nodelete", "-ldl", "-o", str(lib)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling {WRAPPER_SOURCE.name} failed:\n{proc.stderr}")
+    return lib
+
+
+def install_python_wrapper(fmu: Path, model_identifier: str, wrapper: Path) -> None:
+    """Rewrite ``fmu`` with ``wrapper`` as its only binary (``binaries/linux64/<id>.so``)."""
+    tmp = fmu.with_suffix(".tmp")
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            if not info.filename.startswith("binaries/"):
+                zout.writestr(info, zin.read(info))
+        info = zipfile.ZipInfo(f"binaries/linux64/{model_identifier}.so")
+        info.external_attr = 0o755 << 16
+        info.compress_type = zipfile.ZIP_DEFLATED
+        zout.writestr(info, wrapper.read_bytes())
+    tmp.replace(fmu)
 
 
 def build_all(force: bool = False, only: list[str] | None = None, echo=print) -> list[Path]:

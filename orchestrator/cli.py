@@ -53,10 +53,24 @@ def _run_check(args) -> int:
     return 1 if failed else 0
 
 
+def _configure_runtime(p):
+    from orchestrator import runtime
+
+    runtime.configure(p)
+
+
+def _run_runtime(args) -> int:
+    from orchestrator import runtime
+
+    return runtime.run(args)
+
+
 COMMANDS = {
     "build": ("build every FMU of the project and pack the .ssp archives into fmus/", _configure_build, _run_build),
     "check": ("check FMUs in isolation (validation, lifecycle, independence, reset, bad input)",
               _configure_check, _run_check),
+    "runtime": ("prepare a folder with what tools outside Python need to run the FMUs; print the lines to set",
+                _configure_runtime, _run_runtime),
 }
 
 

@@ -1,6 +1,6 @@
 """Checks that any user can run on any FMU before it goes into a tool (``lctsim check PATH``).
 
-Five checks, each on fresh instances loaded through fmpy's ``FMU2Slave``:
+Eight checks, each on fresh instances loaded through fmpy's ``FMU2Slave``:
 
 1. ``validate``: ``fmpy.validation.validate_fmu`` reports no problem;
 2. ``lifecycle``: instantiate, set up, initialise, 1000 steps of the default step size,
@@ -12,7 +12,15 @@ Five checks, each on fresh instances loaded through fmpy's ``FMU2Slave``:
 5. ``bad_input``: NaN and infinite Real inputs, a non-unit and a zero ``q_adcs`` (where the FMU
    has it), and a zero and a negative step size each make ``fmi2DoStep`` fail (status discard
    or error; pythonfmu reports a rejected step as fmi2Discard) with a log message naming the
-   variable, and the instance can still be freed.
+   variable, and the instance can still be freed;
+6. ``sequential_load``: in a new process, the FMU, then up to two other FMUs beside it, then the
+   FMU again, each extracted into a new folder that is deleted after its run (what
+   ``fmpy.simulate_fmu`` does); the last run equals the first;
+7. ``bad_references``: unknown value references, references of another type, String calls and
+   setting an output each return fmi2Error with a log naming the call; after freeing, a new
+   instance runs to the same outputs as a clean one (three times);
+8. ``state``: the FMU-state functions behave as the model description declares (without
+   ``canGetAndSetFMUstate``: fmi2Error with a log, and the instance steps on).
 
 The process that runs the checks can be killed by a crashing FMU; :func:`check_isolated` runs
 them in a child process with a time limit, so a crash or a hang becomes a failed check.
@@ -22,6 +30,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import subprocess
 import sys
 from dataclasses import asdict, dataclass, field
@@ -133,7 +142,8 @@ class _Harness:
         f = inst.fmu
         in_vrs = [v.valueReference for v in self.real_in]
         names = [v.name for v in self.real_in]
-        count_vr = self.vars["adcs_count"].valueReference if "adcs_count" in self.vars else None
+        count = self.vars.get("adcs_count")
+        count_vr = count.valueReference if count is not None and count.causality == "input" else None
         w = rng.normal(0.0, 0.05, 3)
         nw = float(np.linalg.norm(w))
         dq = np.array([*(np.sin(0.5 * self.h * nw) * w / nw), np.cos(0.5 * self.h * nw)])
@@ -308,11 +318,184 @@ def _last(inst):
     return inst.messages[-1][1] if inst.messages else "(no log)"
 
 
-CHECKS = (check_validate, check_lifecycle, check_independence, check_reset, check_bad_input)
+SEQ_STEPS = 200
+
+
+def run_alone(path, n=SEQ_STEPS, seed=0) -> list:
+    """As fmpy's ``simulate_fmu`` does: extract ``path`` into a new folder, instantiate, initialise,
+    step ``n`` times with the harness's inputs, terminate, free (the library is unloaded), delete
+    the folder. Returns the Real outputs after each step; raises with the FMU's log on a failure."""
+    hx = _Harness(path)
+    try:
+        inst = hx.new()
+        try:
+            inst.init()
+            return hx.drive(inst, n, seed)
+        except Exception as exc:
+            raise RuntimeError(f"{hx.md.coSimulation.modelIdentifier}: {exc}; log: {_last(inst)}") from None
+        finally:
+            inst.free()
+    finally:
+        shutil.rmtree(hx.unzipdir, ignore_errors=True)
+
+
+def _run_sequence(paths, n=SEQ_STEPS, timeout_s=300.0) -> list:
+    """:func:`run_alone` of each path in turn, in one new process; the outputs of each run."""
+    cmd = [sys.executable, "-m", "orchestrator.fmu_check", "--sequence", "--steps", str(n), *map(str, paths)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+    last = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else ""
+    try:
+        data = json.loads(last)
+    except ValueError:
+        tail = " | ".join((proc.stderr or "").strip().splitlines()[-3:])
+        raise RuntimeError(f"the loading process died (exit code {proc.returncode}): {tail}") from None
+    if "error" in data:
+        raise RuntimeError(data["error"])
+    return data["runs"]
+
+
+def check_sequential_load(hx: _Harness) -> CheckResult:
+    """In a new process: this FMU, then the other FMUs beside it (up to two), then this FMU again, each
+    loaded from a new folder that is deleted after its run (as ``fmpy.simulate_fmu`` does); the last
+    run of this FMU must equal the first."""
+    me = Path(hx.path).resolve()
+    others = sorted(p for p in me.parent.glob("*.fmu") if p.resolve() != me)[:2]
+    order = [me, *others, me]
+    try:
+        runs = _run_sequence(order)
+    except Exception as exc:
+        return CheckResult("sequential_load", False, str(exc))
+    if runs[-1] != runs[0]:
+        return CheckResult("sequential_load", False, "a second load after other FMUs gave other outputs")
+    names = " -> ".join(p.stem for p in order)
+    return CheckResult("sequential_load", True, f"{names} in one process, each folder deleted after its run: "
+                       f"every load ran {SEQ_STEPS} steps, the last equals the first exactly")
+
+
+def _status_of(call):
+    """The FMI status of an fmpy call (0 when it returned normally)."""
+    from fmpy.fmi1 import FMICallException
+
+    try:
+        call()
+    except FMICallException as exc:
+        return int(exc.status)
+    return 0
+
+
+def _bad_reference_calls(hx: _Harness):
+    """``(label, call(fmu), name of the FMI function)`` for a set of bad value-reference calls."""
+    nvars = len(hx.md.modelVariables)
+    by_type = {}
+    for v in hx.md.modelVariables:
+        by_type.setdefault((v.type, v.causality), v)
+    out_real = next((v for v in hx.md.modelVariables if v.type == "Real" and v.causality == "output"), None)
+    a_real = hx.md.modelVariables[0] if hx.md.modelVariables[0].type == "Real" else out_real
+    calls = [(f"fmi2GetReal of unknown vr {nvars + 7}", lambda f: f.getReal([nvars + 7]), "fmi2GetReal"),
+             (f"fmi2SetReal of unknown vr {2**31}", lambda f: f.setReal([2**31], [0.0]), "fmi2SetReal"),
+             ("fmi2GetString of vr 0", lambda f: f.getString([0]), "fmi2GetString"),
+             ("fmi2SetString of vr 0", lambda f: f.setString([0], ["x"]), "fmi2SetString")]
+    if a_real is not None:
+        calls.append((f"fmi2GetInteger of Real vr {a_real.valueReference}",
+                      lambda f: f.getInteger([a_real.valueReference]), "fmi2GetInteger"))
+        calls.append((f"fmi2GetBoolean of Real vr {a_real.valueReference}",
+                      lambda f: f.getBoolean([a_real.valueReference]), "fmi2GetBoolean"))
+    if out_real is not None:
+        calls.append((f"fmi2SetReal of output {out_real.name}",
+                      lambda f: f.setReal([out_real.valueReference], [1.0]), "fmi2SetReal"))
+    return calls
+
+
+def check_bad_references(hx: _Harness, repeats: int = 3) -> CheckResult:
+    """Bad value references, wrong types and String calls each return fmi2Error with a log naming the
+    call; then free, a new instance, and a full run equal to a clean one; ``repeats`` times."""
+    n = 200
+    ref_inst = hx.new()
+    try:
+        ref_inst.init()
+        ref = hx.drive(ref_inst, n)
+    finally:
+        ref_inst.free()
+    calls = _bad_reference_calls(hx)
+    for rep in range(repeats):
+        inst = hx.new()
+        try:
+            inst.init()
+            hx.drive(inst, 3)
+            for label, call, fname in calls:
+                st = _status_of(lambda: call(inst.fmu))
+                if st != 3:
+                    return CheckResult("bad_references", False, f"{label}: status {st}, expected 3 (fmi2Error)")
+                if not any(s >= 3 and fname in m for s, m in inst.messages):
+                    return CheckResult("bad_references", False, f"{label}: no error log naming {fname}")
+        finally:
+            inst.free()
+        fresh = hx.new()
+        try:
+            fresh.init()
+            rows = hx.drive(fresh, n)
+        finally:
+            fresh.free()
+        if rows != ref:
+            return CheckResult("bad_references", False, f"repetition {rep + 1}: the run after the bad calls "
+                               "differs from a clean one")
+    return CheckResult("bad_references", True, f"{len(calls)} bad calls -> fmi2Error, each logged with the call "
+                       f"named; then free, new instance, {n} steps equal to a clean run; {repeats}/{repeats}")
+
+
+def check_state_capability(hx: _Harness) -> CheckResult:
+    """fmi2GetFMUstate & co. behave as the model description declares: without the capability,
+    fmi2Error with a log and nothing changed; with it, a restored state steps on bit for bit."""
+    import ctypes
+
+    cs = hx.md.coSimulation
+    n = 50
+    inst = hx.new()
+    try:
+        inst.init()
+        f = inst.fmu
+        if cs.canGetAndSetFMUstate:
+            gen = hx.steps(inst, seed=4)
+            [next(gen) for _ in range(n)]
+            state = f.getFMUstate()
+            gen_a = hx.steps(inst, seed=5)
+            a = [next(gen_a) for _ in range(n)]
+            f.setFMUstate(state)
+            gen_b = hx.steps(inst, seed=5)
+            b = [next(gen_b) for _ in range(n)]
+            f.freeFMUstate(state)
+            if a != b:
+                return CheckResult("state", False, "a restored FMU state does not step on to the same outputs")
+            return CheckResult("state", True, f"canGetAndSetFMUstate: {n} steps from a restored state repeat exactly")
+        st_get = _status_of(lambda: f.getFMUstate())
+        st_set = _status_of(lambda: f.fmi2SetFMUstate(f.component, ctypes.c_void_p(None)))
+        size = ctypes.c_size_t(0)
+        st_size = _status_of(lambda: f.fmi2SerializedFMUstateSize(f.component, ctypes.c_void_p(None),
+                                                                   ctypes.byref(size)))
+        for call, st in (("fmi2GetFMUstate", st_get), ("fmi2SetFMUstate", st_set),
+                         ("fmi2SerializedFMUstateSize", st_size)):
+            if st != 3:
+                return CheckResult("state", False, f"{call} returned status {st}, expected 3 (fmi2Error): the model "
+                                   "description declares canGetAndSetFMUstate=false")
+            if not any(s >= 3 and call in m for s, m in inst.messages):
+                return CheckResult("state", False, f"{call}: no error log naming the call")
+        rows = hx.drive(inst, 3)
+        if not _finite(rows):
+            return CheckResult("state", False, "the instance does not step on after the refused state calls")
+    except Exception as exc:
+        return CheckResult("state", False, f"{exc}; log: {_last(inst)}")
+    finally:
+        inst.free()
+    return CheckResult("state", True, "canGetAndSetFMUstate=false: fmi2GetFMUstate, fmi2SetFMUstate(NULL), "
+                       "fmi2SerializedFMUstateSize -> fmi2Error, logged; the instance steps on")
+
+
+CHECKS = (check_validate, check_lifecycle, check_independence, check_reset, check_bad_input,
+          check_sequential_load, check_bad_references, check_state_capability)
 
 
 def check_fmu(path) -> FmuReport:
-    """Run the five checks in this process."""
+    """Run the checks in this process."""
     report = FmuReport(str(path))
     try:
         hx = _Harness(path)
@@ -349,9 +532,23 @@ def main(argv=None):
     import argparse
 
     ap = argparse.ArgumentParser(description="check one FMU in this process")
-    ap.add_argument("path")
+    ap.add_argument("path", nargs="+")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--sequence", action="store_true",
+                    help="instead: load the FMUs one after another (run_alone), print their outputs as JSON")
+    ap.add_argument("--steps", type=int, default=SEQ_STEPS)
     args = ap.parse_args(argv)
+    if args.sequence:
+        runs = []
+        try:
+            for p in args.path:
+                runs.append(run_alone(p, args.steps))
+        except Exception as exc:
+            print(json.dumps({"error": f"load {len(runs) + 1} ({Path(p).name}): {exc}"}))
+            return 1
+        print(json.dumps({"runs": runs}))
+        return 0
+    args.path = args.path[0]
     rep = check_fmu(args.path)
     if args.json:
         print(json.dumps(asdict(rep)))

@@ -1,4 +1,4 @@
-"""Every FMU of the project passes the five isolation checks; the checker catches broken FMUs."""
+"""Every FMU of the project passes the isolation checks; the checker catches broken FMUs."""
 
 import shutil
 import subprocess
@@ -20,7 +20,8 @@ def test_project_fmu_passes_every_check(built_fmus, model_id):
     report = check_isolated(built_fmus[model_id])
     print(report.format())
     names = [r.name for r in report.results]
-    assert names == ["validate", "lifecycle", "independence", "reset", "bad_input"]
+    assert names == ["validate", "lifecycle", "independence", "reset", "bad_input", "sequential_load",
+                     "bad_references", "state"]
     assert report.passed, report.format()
 
 
