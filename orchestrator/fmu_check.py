@@ -406,10 +406,9 @@ def _bad_reference_calls(hx: _Harness):
     return calls
 
 
-def check_bad_references(hx: _Harness, repeats: int = 3) -> CheckResult:
+def check_bad_references(hx: _Harness, repeats: int = 3, n: int = 200) -> CheckResult:
     """Bad value references, wrong types and String calls each return fmi2Error with a log naming the
-    call; then free, a new instance, and a full run equal to a clean one; ``repeats`` times."""
-    n = 200
+    call; then free, a new instance, and a run of ``n`` steps equal to a clean one; ``repeats`` times."""
     ref_inst = hx.new()
     try:
         ref_inst.init()
