@@ -1,6 +1,8 @@
 """API-misuse fuzzing of one FMU through its raw FMI 2.0 C functions (ctypes), in this process.
 
-``python tests/hosts/misuse.py FMU CASES SEED`` runs ``CASES`` seeded cases and prints one JSON line.
+``python tests/hosts/misuse.py FMU CASES SEED [REPEATS STEPS]`` runs ``CASES`` seeded cases (then,
+if asked, ``REPEATS`` times "bad value references, free, new instance, ``STEPS`` steps equal to a
+clean run": ``orchestrator.fmu_check.check_bad_references``) and prints one JSON line.
 A case is a new instance (or a bad ``fmi2Instantiate`` that must return NULL), then a random
 sequence of calls: legal and illegal state changes, value access with good, unknown and wrong-type
 value references, NULL arrays, String calls, variables that cannot be set in the current state,
@@ -27,7 +29,7 @@ import random
 import sys
 from pathlib import Path
 
-from orchestrator.fmu_check import _Harness
+from orchestrator.fmu_check import _Harness, check_bad_references
 
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 INSTANTIATED, INIT, STEP, TERMINATED = "instantiated", "init", "step", "terminated"
@@ -334,4 +336,8 @@ def fuzz(path, cases: int, seed: int) -> dict:
 
 
 if __name__ == "__main__":
-    print(json.dumps(fuzz(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]))))
+    out = fuzz(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]))
+    if len(sys.argv) > 5:
+        r = check_bad_references(_Harness(sys.argv[1]), repeats=int(sys.argv[4]), n=int(sys.argv[5]))
+        out["repeat"] = {"passed": r.passed, "detail": r.detail}
+    print(json.dumps(out))
