@@ -406,15 +406,20 @@ def _bad_reference_calls(hx: _Harness):
     return calls
 
 
+def _clean_run(hx: _Harness, n: int, seed: int = 0) -> list:
+    """A new instance, initialised with its start values, ``n`` steps of the harness's inputs, freed."""
+    inst = hx.new()
+    try:
+        inst.init()
+        return hx.drive(inst, n, seed)
+    finally:
+        inst.free()
+
+
 def check_bad_references(hx: _Harness, repeats: int = 3, n: int = 200) -> CheckResult:
     """Bad value references, wrong types and String calls each return fmi2Error with a log naming the
     call; then free, a new instance, and a run of ``n`` steps equal to a clean one; ``repeats`` times."""
-    ref_inst = hx.new()
-    try:
-        ref_inst.init()
-        ref = hx.drive(ref_inst, n)
-    finally:
-        ref_inst.free()
+    ref = _clean_run(hx, n)
     calls = _bad_reference_calls(hx)
     for rep in range(repeats):
         inst = hx.new()
@@ -422,20 +427,14 @@ def check_bad_references(hx: _Harness, repeats: int = 3, n: int = 200) -> CheckR
             inst.init()
             hx.drive(inst, 3)
             for label, call, fname in calls:
-                st = _status_of(lambda: call(inst.fmu))
+                st = _status_of(lambda call=call, f=inst.fmu: call(f))
                 if st != 3:
                     return CheckResult("bad_references", False, f"{label}: status {st}, expected 3 (fmi2Error)")
                 if not any(s >= 3 and fname in m for s, m in inst.messages):
                     return CheckResult("bad_references", False, f"{label}: no error log naming {fname}")
         finally:
             inst.free()
-        fresh = hx.new()
-        try:
-            fresh.init()
-            rows = hx.drive(fresh, n)
-        finally:
-            fresh.free()
-        if rows != ref:
+        if _clean_run(hx, n) != ref:
             return CheckResult("bad_references", False, f"repetition {rep + 1}: the run after the bad calls "
                                "differs from a clean one")
     return CheckResult("bad_references", True, f"{len(calls)} bad calls -> fmi2Error, each logged with the call "
