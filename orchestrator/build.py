@@ -118,8 +118,6 @@ def _load_state() -> dict:
 
 def build_one(src: FmuSource, force: bool = False) -> tuple[Path, bool]:
     """Build one FMU; return its path and whether it was (re)built."""
-    from pythonfmu.builder import FmuBuilder
-
     FMU_DIR.mkdir(exist_ok=True)
     state = _load_state()
     with tempfile.TemporaryDirectory(prefix="lct_build_") as tmp:
@@ -135,13 +133,11 @@ def build_one(src: FmuSource, force: bool = False) -> tuple[Path, bool]:
         from orchestrator.runtime import host_documentation
 
         (doc / "host.md").write_text(host_documentation(src.model_identifier))
-        wrapper = compile_python_wrapper(tmp / "wrapper")
-        out = tmp / "out"
         # The builder imports the script to write the model description: let it find the
         # staged packages first, exactly as the FMU will.
         sys.path.insert(0, str(tmp / "stage"))
         try:
-            built = FmuBuilder.build_FMU(src.script, dest=out, project_files=staged, documentation_folder=doc)
+            built = package_python_fmu(src.script, tmp / "out", project_files=staged, documentation_folder=doc)
         finally:
             sys.path.remove(str(tmp / "stage"))
             sys.modules.pop(src.script.stem, None)
@@ -151,14 +147,27 @@ def build_one(src: FmuSource, force: bool = False) -> tuple[Path, bool]:
             for name, mod in list(sys.modules.items()):
                 if (getattr(mod, "__file__", None) or "").startswith(stage_dir):
                     del sys.modules[name]
-        if Path(built).name != src.fmu_path.name:
-            raise RuntimeError(f"pythonfmu named the FMU {Path(built).name}, expected {src.fmu_path.name}")
-        install_python_wrapper(Path(built), src.model_identifier, wrapper)
+        if built.name != src.fmu_path.name:
+            raise RuntimeError(f"pythonfmu named the FMU {built.name}, expected {src.fmu_path.name}")
         shutil.move(built, src.fmu_path)  # whole file or nothing: no half-written FMU in fmus/
     state = _load_state()
     state[src.model_identifier] = digest
     (FMU_DIR / ".build-state.json").write_text(json.dumps(state, indent=1, sort_keys=True))
     return src.fmu_path, True
+
+
+def package_python_fmu(script: Path, dest: Path, project_files=(), documentation_folder=None) -> Path:
+    """Any pythonfmu script to an FMU in ``dest`` with the project's binary; returns the ``.fmu`` path
+    (named by pythonfmu after the slave class, which is also the model identifier)."""
+    from pythonfmu.builder import FmuBuilder
+
+    dest = Path(dest)
+    wrapper = compile_python_wrapper(dest / "wrapper")
+    built = Path(FmuBuilder.build_FMU(script, dest=dest, project_files=list(project_files),
+                                      documentation_folder=documentation_folder))
+    install_python_wrapper(built, built.stem, wrapper)
+    shutil.rmtree(dest / "wrapper")
+    return built
 
 
 def compile_python_wrapper(out_dir: Path) -> Path:

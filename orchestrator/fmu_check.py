@@ -202,8 +202,9 @@ def check_lifecycle(hx: _Harness) -> CheckResult:
         inst.fmu.freeInstance()
         inst.freed = True
     except Exception as exc:
+        log = _last(inst)  # before free: its own messages would come last
         inst.free()
-        return CheckResult("lifecycle", False, f"{exc}; log: {_last(inst)}")
+        return CheckResult("lifecycle", False, f"{exc}; log: {log}")
     if not _finite(rows):
         bad = [hx.real_out_names[j] for j in range(len(hx.real_out)) if not all(math.isfinite(r[j]) for r in rows)]
         return CheckResult("lifecycle", False, f"non-finite outputs: {bad[:5]}")
@@ -254,8 +255,9 @@ def check_reset(hx: _Harness) -> CheckResult:
         after0 = inst.fmu.getReal(hx.real_out) if hx.real_out else []
         second = hx.drive(inst, n, seed=3)
     except Exception as exc:
+        log = _last(inst)
         inst.free()
-        return CheckResult("reset", False, f"{exc}; log: {_last(inst)}")
+        return CheckResult("reset", False, f"{exc}; log: {log}")
     inst.free()
     if after0 != fresh0:
         return CheckResult("reset", False, "outputs after reset differ from a new instance's")
@@ -492,8 +494,8 @@ CHECKS = (check_validate, check_lifecycle, check_independence, check_reset, chec
           check_sequential_load, check_bad_references, check_state_capability)
 
 
-def check_fmu(path) -> FmuReport:
-    """Run the checks in this process."""
+def check_fmu(path, on_result=None) -> FmuReport:
+    """Run the checks in this process; ``on_result(model_identifier, result)`` after each one."""
     report = FmuReport(str(path))
     try:
         hx = _Harness(path)
@@ -506,24 +508,37 @@ def check_fmu(path) -> FmuReport:
             report.results.append(check(hx))
         except Exception as exc:  # a check's own failure is a failed check, never a crash of the caller
             report.results.append(CheckResult(check.__name__.removeprefix("check_"), False, repr(exc)))
+        if on_result is not None:
+            on_result(report.model_identifier, report.results[-1])
     return report
 
 
 def check_isolated(path, timeout_s: float = 300.0) -> FmuReport:
-    """Run :func:`check_fmu` in a child process: a crash or a hang of the FMU fails the check."""
+    """Run :func:`check_fmu` in a child process: a crash or a hang of the FMU fails the check. The child
+    reports each check as it ends, so the checks before a crash keep their results."""
     cmd = [sys.executable, "-m", "orchestrator.fmu_check", "--json", str(path)]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        return FmuReport(str(path), results=[CheckResult("isolation", False, f"hung: no answer in {timeout_s:.0f} s")])
-    last = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else ""
-    try:
-        data = json.loads(last)
-    except ValueError:
-        tail = (proc.stderr or "").strip().splitlines()[-3:]
-        return FmuReport(str(path), results=[CheckResult(
-            "isolation", False, f"the checking process died (exit code {proc.returncode}): {' | '.join(tail)}")])
-    return FmuReport(data["path"], data["model_identifier"], [CheckResult(**r) for r in data["results"]])
+        out, died = proc.stdout, f"the checking process died (exit code {proc.returncode})"
+        tail = " | ".join((proc.stderr or "").strip().splitlines()[-3:])
+    except subprocess.TimeoutExpired as exc:
+        out = exc.stdout.decode(errors="replace") if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        died, tail = f"hung: no answer in {timeout_s:.0f} s", ""
+    report = FmuReport(str(path))
+    for line in out.strip().splitlines():
+        try:
+            data = json.loads(line)
+        except ValueError:
+            continue
+        if "results" in data:  # the final report: complete
+            return FmuReport(data["path"], data["model_identifier"], [CheckResult(**r) for r in data["results"]])
+        if "result" in data:
+            report.model_identifier = data["model_identifier"]
+            report.results.append(CheckResult(**data["result"]))
+    done = [r.name for r in report.results]
+    after = f" after the '{done[-1]}' check" if done else ""
+    report.results.append(CheckResult("isolation", False, f"{died}{after}: {tail}".rstrip(": ")))
+    return report
 
 
 def main(argv=None):
@@ -547,7 +562,11 @@ def main(argv=None):
         print(json.dumps({"runs": runs}))
         return 0
     args.path = args.path[0]
-    rep = check_fmu(args.path)
+
+    def progress(model_identifier, result):
+        print(json.dumps({"model_identifier": model_identifier, "result": asdict(result)}), flush=True)
+
+    rep = check_fmu(args.path, progress if args.json else None)
     if args.json:
         print(json.dumps(asdict(rep)))
     else:

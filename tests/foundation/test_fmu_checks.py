@@ -28,9 +28,11 @@ def test_project_fmu_passes_every_check(built_fmus, model_id):
 def _build_broken(script, tmp_path):
     # In a child process: FMUs loaded in this process by earlier tests put their bundled copy of
     # pythonfmu (which has no binaries) on sys.path, and an in-process build would pick it up.
+    # Packed as the project packs its Python FMUs (pythonfmu's builder, the project's binary).
     src = tmp_path / script
     shutil.copy(BROKEN / script, src)
-    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(src), "-d", str(tmp_path)],
+    subprocess.run([sys.executable, "-c", "import sys; from orchestrator.build import package_python_fmu; "
+                    "package_python_fmu(sys.argv[1], sys.argv[2])", str(src), str(tmp_path)],
                    check=True, capture_output=True, cwd=tmp_path)
     (fmu,) = tmp_path.glob("*.fmu")
     return fmu

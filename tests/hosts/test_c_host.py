@@ -76,3 +76,12 @@ def test_a_virtual_environment_as_pythonhome_is_a_message_not_a_dead_host(host, 
 def test_a_bad_resource_uri_is_a_message_and_a_null_instance(host, built_fmus, documented_env, tmp_path, uri):
     err = _failed_start(host, built_fmus, tmp_path, documented_env, extra_args=["-u", uri])
     assert f"fmuResourceLocation '{uri}'" in err
+
+
+@pytest.mark.fmu
+def test_a_broken_resources_folder_is_a_message_and_a_null_instance(host, built_fmus, documented_env, tmp_path):
+    p = plan(built_fmus["EstimatorUsque"], tmp_path, stop=0.1)
+    (p.fmu_dir / "resources" / "estimator_usque_fmu.py").write_text("this is not Python\n")
+    rc, _, err = run_c(host, p, env=documented_env)
+    assert rc == 4, err
+    assert "fmi2Instantiate: cannot create the Python slave" in err and "SyntaxError" in err
