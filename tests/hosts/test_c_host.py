@@ -81,7 +81,7 @@ def test_a_bad_resource_uri_is_a_message_and_a_null_instance(host, built_fmus, d
 @pytest.mark.fmu
 def test_a_broken_resources_folder_is_a_message_and_a_null_instance(host, built_fmus, documented_env, tmp_path):
     p = plan(built_fmus["EstimatorUsque"], tmp_path, stop=0.1)
-    (p.fmu_dir / "resources" / "estimator_usque_fmu.py").write_text("this is not Python\n")
+    (p.fmu_dir / "resources" / "estimator_usque_fmu.py").write_text("def broken(:\n")
     rc, _, err = run_c(host, p, env=documented_env)
     assert rc == 4, err
     assert "fmi2Instantiate: cannot create the Python slave" in err and "SyntaxError" in err
