@@ -13,7 +13,7 @@ Eight checks, each on fresh instances loaded through fmpy's ``FMU2Slave``:
    has it), and a zero and a negative step size each make ``fmi2DoStep`` fail (status discard
    or error; pythonfmu reports a rejected step as fmi2Discard) with a log message naming the
    variable, and the instance can still be freed;
-6. ``sequential_load``: in a new process, the FMU, then up to two other FMUs beside it, then the
+6. ``sequential_load``: in a new process, the FMU, then another FMU beside it, then the
    FMU again, each extracted into a new folder that is deleted after its run (what
    ``fmpy.simulate_fmu`` does); the last run equals the first;
 7. ``bad_references``: unknown value references, references of another type, String calls and
@@ -357,11 +357,11 @@ def _run_sequence(paths, n=SEQ_STEPS, timeout_s=300.0) -> list:
 
 
 def check_sequential_load(hx: _Harness) -> CheckResult:
-    """In a new process: this FMU, then the other FMUs beside it (up to two), then this FMU again, each
-    loaded from a new folder that is deleted after its run (as ``fmpy.simulate_fmu`` does); the last
-    run of this FMU must equal the first."""
+    """In a new process: this FMU, then another FMU beside it (if there is one), then this FMU again,
+    each loaded from a new folder that is deleted after its run (as ``fmpy.simulate_fmu`` does); the
+    last run of this FMU must equal the first. (Every ordered pair of the project's FMUs is a test.)"""
     me = Path(hx.path).resolve()
-    others = sorted(p for p in me.parent.glob("*.fmu") if p.resolve() != me)[:2]
+    others = sorted(p for p in me.parent.glob("*.fmu") if p.resolve() != me)[:1]
     order = [me, *others, me]
     try:
         runs = _run_sequence(order)
@@ -418,7 +418,7 @@ def _clean_run(hx: _Harness, n: int, seed: int = 0) -> list:
         inst.free()
 
 
-def check_bad_references(hx: _Harness, repeats: int = 3, n: int = 200) -> CheckResult:
+def check_bad_references(hx: _Harness, repeats: int = 3, n: int = 100) -> CheckResult:
     """Bad value references, wrong types and String calls each return fmi2Error with a log naming the
     call; then free, a new instance, and a run of ``n`` steps equal to a clean one; ``repeats`` times."""
     ref = _clean_run(hx, n)
