@@ -51,24 +51,30 @@
 
 /* ------------------------------------------------------------------------------------------------
  * The Python side: loading a slave class from a resources folder, the variable table, tracebacks.
- * Run once per copy of this library in the interpreter's own namespace.
+ * Run once per interpreter, as the module _lct_fmi2_host, which every FMU's copy of this library
+ * shares (so each knows the resource folders all of them put on sys.path).
  */
 static const char BOOTSTRAP[] =
     "import importlib, os, sys, traceback\n"
-    "_ours = []\n"
+    "folders = []  # every resources folder put on sys.path, in the order of their first load\n"
+    "def _under(f, folders):\n"
+    "    return any(f.startswith(d + os.sep) for d in folders)\n"
     "def load(resources):\n"
-    "    # a module whose file was deleted with its FMU folder must be imported again from here\n"
-    "    for name, mod in list(sys.modules.items()):\n"
-    "        f = getattr(mod, '__file__', None)\n"
-    "        if isinstance(f, str) and not os.path.exists(f):\n"
-    "            del sys.modules[name]\n"
-    "    for p in [p for p in _ours if not os.path.isdir(p)]:\n"
-    "        _ours.remove(p)\n"
-    "        while p in sys.path:\n"
-    "            sys.path.remove(p)\n"
+    "    # a bundled module whose file was deleted with its FMU folder is imported again from here\n"
+    "    gone = [d for d in folders if not os.path.isdir(d)]\n"
+    "    if gone:\n"
+    "        for name, mod in list(sys.modules.items()):\n"
+    "            f = getattr(mod, '__file__', None)\n"
+    "            if isinstance(f, str) and _under(f, gone) and not os.path.exists(f):\n"
+    "                del sys.modules[name]\n"
+    "        for d in gone:\n"
+    "            folders.remove(d)\n"
+    "            while d in sys.path:\n"
+    "                sys.path.remove(d)\n"
     "    if resources not in sys.path:\n"
     "        sys.path.insert(0, resources)\n"
-    "        _ours.append(resources)\n"
+    "    if resources not in folders:\n"
+    "        folders.append(resources)\n"
     "    importlib.invalidate_caches()\n"
     "    with open(os.path.join(resources, 'slavemodule.txt')) as fh:\n"
     "        modname = fh.readline().strip()\n"
@@ -299,11 +305,12 @@ static int start_python(void) {
     }
     if (!g_load) {
         PyGILState_STATE gil = PyGILState_Ensure();
-        PyObject *ns = PyDict_New();
-        PyObject *r = ns ? PyDict_SetItemString(ns, "__builtins__", PyEval_GetBuiltins()) == 0
-                               ? PyRun_String(BOOTSTRAP, Py_file_input, ns, ns)
-                               : NULL
-                         : NULL;
+        PyObject *mod = PyImport_AddModule("_lct_fmi2_host"); /* borrowed; created if absent */
+        PyObject *ns = mod ? PyModule_GetDict(mod) : NULL;     /* borrowed */
+        PyObject *r = NULL;
+        if (ns && PyDict_GetItemString(ns, "load")) r = Py_NewRef(Py_None); /* another FMU ran it */
+        else if (ns && PyDict_SetItemString(ns, "__builtins__", PyEval_GetBuiltins()) == 0)
+            r = PyRun_String(BOOTSTRAP, Py_file_input, ns, ns);
         if (r) {
             g_load = PyDict_GetItemString(ns, "load");
             g_table = PyDict_GetItemString(ns, "table");
@@ -317,7 +324,6 @@ static int start_python(void) {
             snprintf(g_python_error, sizeof g_python_error, "the FMU loader failed in Python: %s", text);
         }
         Py_XDECREF(r);
-        Py_XDECREF(ns);
         PyGILState_Release(gil);
         if (!g_load) return 0;
     }
