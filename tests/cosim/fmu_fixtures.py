@@ -18,13 +18,13 @@ STUB_SCRIPT = Path(__file__).parent / "stub_plant" / "stub_cubesat_plant_fmu.py"
 _BUILD_STUB = """
 import shutil, sys
 from pathlib import Path
-from pythonfmu.builder import FmuBuilder
+from orchestrator.build import package_python_fmu
 root, script, out = map(Path, sys.argv[1:4])
 stage = out / "stage"
 shutil.rmtree(stage, ignore_errors=True)
 shutil.copytree(root / "lct_common", stage / "lct_common", ignore=shutil.ignore_patterns("__pycache__"))
 sys.path.insert(0, str(stage))
-print(FmuBuilder.build_FMU(script, dest=out, project_files=[stage / "lct_common"]))
+print(package_python_fmu(script, out, project_files=[stage / "lct_common"]))
 """
 
 
