@@ -33,7 +33,7 @@ def _misuse(path, cases, seed, repeats, steps, timeout):
 @pytest.mark.fmu
 @pytest.mark.parametrize("model_id", MODEL_IDS)
 def test_api_misuse_gives_the_standard_statuses_and_leaves_the_host_healthy(built_fmus, model_id):
-    _misuse(built_fmus[model_id], cases=120, seed=2026, repeats=20, steps=40, timeout=300)
+    _misuse(built_fmus[model_id], cases=120, seed=2026 + MODEL_IDS.index(model_id), repeats=20, steps=40, timeout=300)
 
 
 @pytest.mark.slow
@@ -41,4 +41,5 @@ def test_api_misuse_gives_the_standard_statuses_and_leaves_the_host_healthy(buil
 @pytest.mark.parametrize("model_id", MODEL_IDS)
 def test_api_misuse_full_size(built_fmus, model_id):
     # a full run after each repetition: the 10 s of the default experiment
-    _misuse(built_fmus[model_id], cases=1000, seed=1, repeats=20, steps=2000, timeout=1800)
+    _misuse(built_fmus[model_id], cases=1000, seed=1 + MODEL_IDS.index(model_id), repeats=20, steps=2000,
+            timeout=1800)
