@@ -82,10 +82,14 @@ This FMU's model is Python code (in `resources/`) run by the FMU's own binary
 ## The environment to set
 
 ```sh
-export PYTHONHOME={py['base_prefix']}    # optional where the Python above sits at this path;
-                                 # never a virtual environment
-export PYTHONPATH=/path/to/site-packages # a folder holding the packages above
+# a folder holding the packages above:
+export PYTHONPATH=/path/to/site-packages
+# the Python's prefix (never a virtual environment); optional where it is the one above:
+export PYTHONHOME={py['base_prefix']}
 ```
+
+On a machine where CPython {py['minor']} sits elsewhere, set `PYTHONHOME` to its prefix and add its
+`lib` folder (the one holding `libpython{py['ldversion']}.so.1.0`) to `LD_LIBRARY_PATH`.
 
 `lctsim runtime DIR` (in the project that built this FMU) prepares such a folder and prints these
 lines. In a Python host (fmpy, ...) the FMU runs in the host's own interpreter: it needs the same
