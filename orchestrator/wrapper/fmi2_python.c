@@ -610,6 +610,7 @@ static fmi2Status mode_call(fmi2Component c, const char *call, unsigned states, 
     PyGILState_STATE gil = PyGILState_Ensure();
     PyObject *r = call_slave(in, call, method, NULL);
     fmi2Status status = fmi2Error;
+    drain(in); /* the model's own messages first */
     if (r) {
         if (r == Py_False) {
             in->state = S_ERROR;
