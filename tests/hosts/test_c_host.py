@@ -85,3 +85,17 @@ def test_a_broken_resources_folder_is_a_message_and_a_null_instance(host, built_
     rc, _, err = run_c(host, p, env=documented_env)
     assert rc == 4, err
     assert "fmi2Instantiate: cannot create the Python slave" in err and "SyntaxError" in err
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+def test_a_runtime_folder_with_its_own_packages_runs_every_fmu_in_the_c_host(built_fmus, host, tmp_path_factory):
+    # `lctsim runtime DIR` without --link: the packages pip-installed into DIR (about 420 MB)
+    lines = make_runtime(tmp_path_factory.mktemp("runtime_full"), echo=lambda *_: None)
+    env = dict(line.removeprefix("export ").split("=", 1) for line in lines)
+    env["HOME"] = os.environ.get("HOME", "/root")
+    for model_id, fmu in sorted(built_fmus.items()):
+        p = plan(fmu, tmp_path_factory.mktemp(model_id), stop=10.0)
+        rc, rec, err = run_c(host, p, env=env)
+        assert rc == 0, err[-3000:]
+        assert rec.tobytes() == run_fmpy(p).tobytes(), model_id
