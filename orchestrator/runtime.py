@@ -103,7 +103,7 @@ CPython minor version with the packages installed, and nothing to set.
   message naming the call and the argument, and changes nothing.
 - A step the model refuses returns `fmi2Discard` with a log message; the instance is as before the
   call and may step again.
-- A failed start (Python or a package not found, a bad resource URI) is logged through the logger
+- A failed start (Python or a package not found, a bad resource URI, another GUID) is logged through the logger
   callback and `fmi2Instantiate` returns NULL. Errors and warnings are always logged; other messages
   when logging is on.
 - Any number of this project's FMUs of one build can be loaded one after another or side by side

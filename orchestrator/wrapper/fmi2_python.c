@@ -26,8 +26,9 @@
  * - a bundled module whose file is gone (a host deleted an FMU's extraction folder) is never
  *   reused: it is imported again from the FMU being instantiated, so FMUs of one build load one
  *   after another in any order and share one interpreter while their folders exist;
- * - a failed start (Python not found, numpy missing, a bad resource URI) is logged through the
- *   host's logger callback and fmi2Instantiate returns NULL.
+ * - a failed start (Python not found, numpy missing, a bad resource URI, a GUID that is not the
+ *   one of the model description beside the resources) is logged through the host's logger
+ *   callback and fmi2Instantiate returns NULL.
  *
  * Build (orchestrator/build.py does it): cc -shared -fPIC -fvisibility=hidden -I<Python.h dir>
  * -I<fmi2 headers> -DLCT_PYTHON_HOME='"<sys.base_prefix>"' fmi2_python.c -L<libdir> -lpython3.X
@@ -425,13 +426,33 @@ static char *uri_to_path(const char *uri) {
     return out;
 }
 
+/* The guid of the model description beside ``resources`` (the FMU's extraction folder), written into
+``out``; 0 when there is no readable model description there (nothing to check against). */
+static int model_guid(const char *resources, char *out, size_t size) {
+    char path[4200];
+    snprintf(path, sizeof path, "%s/../modelDescription.xml", resources);
+    FILE *f = fopen(path, "rb");
+    if (!f) return 0;
+    char head[16384];
+    size_t n = fread(head, 1, sizeof head - 1, f);
+    fclose(f);
+    head[n] = 0;
+    const char *g = strstr(head, " guid=\"");
+    if (!g) return 0;
+    g += 7;
+    const char *e = strchr(g, '"');
+    if (!e || (size_t)(e - g) >= size) return 0;
+    memcpy(out, g, (size_t)(e - g));
+    out[e - g] = 0;
+    return 1;
+}
+
 FMI2_Export const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 FMI2_Export const char *fmi2GetVersion(void) { return fmi2Version; }
 
 FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                           fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                                           fmi2Boolean visible, fmi2Boolean loggingOn) {
-    (void)fmuGUID;
     char msg[8192];
     const char *name = instanceName ? instanceName : "";
 #define REFUSE(...)                                                                \
@@ -454,6 +475,14 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     if (stat(path, &sb) != 0 || !S_ISDIR(sb.st_mode) || stat(msg, &sb) != 0) {
         snprintf(msg, sizeof msg, "fmi2Instantiate: fmuResourceLocation '%s' is not this FMU's resources folder "
                  "(no %s/slavemodule.txt)", fmuResourceLocation, path);
+        free(path);
+        emit(functions, name, fmi2Error, "logStatusError", msg);
+        return NULL;
+    }
+    char guid[256];
+    if (model_guid(path, guid, sizeof guid) && (!fmuGUID || strcmp(guid, fmuGUID) != 0)) {
+        snprintf(msg, sizeof msg, "fmi2Instantiate: fmuGUID '%.200s' is not this FMU's guid '%s' (its "
+                 "modelDescription.xml)", fmuGUID ? fmuGUID : "(NULL)", guid);
         free(path);
         emit(functions, name, fmi2Error, "logStatusError", msg);
         return NULL;

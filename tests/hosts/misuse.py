@@ -136,9 +136,9 @@ class Case:
         bad = self.rng.random() < 0.15
         args = [b"fuzz", 1, hx.md.guid.encode(), uri, C.byref(r.cb), 0, self.rng.random() < 0.5]
         if bad:
-            k = self.rng.randrange(6)
+            k = self.rng.randrange(8)
             label = ["NULL instanceName", "empty instanceName", "model exchange", "NULL resources", "http: resources",
-                     "resources of another folder"][k]
+                     "resources of another folder", "another guid", "NULL guid"][k]
             if k == 0:
                 args[0] = None
             elif k == 1:
@@ -149,8 +149,12 @@ class Case:
                 args[3] = None
             elif k == 4:
                 args[3] = b"http://example.com/resources"
-            else:
+            elif k == 5:
                 args[3] = Path(hx.unzipdir).as_uri().encode()
+            elif k == 6:
+                args[2] = b"{00000000-0000-0000-0000-000000000000}"
+            else:
+                args[2] = None
             c = r.fmi2Instantiate(*args)
             self.calls += 1
             if c:
