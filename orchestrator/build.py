@@ -16,8 +16,10 @@ pythonfmu's generic one, and the FMU's ``documentation/host.md`` says what a too
 (:mod:`orchestrator.runtime`). Why a binary of our own: pythonfmu 0.7.0's C++ wrapper turns any
 Python exception into fmi2Fatal and releases the instance's Python objects twice (a later crash of
 the host), cannot return fmi2Error from a refused initialisation, needs ``LD_PRELOAD`` of libpython
-in non-Python hosts and finalises the interpreter at unload (an abort at exit once scipy is
-loaded); none of that can be mended from the Python side. Only Linux x86-64 is built.
+in non-Python hosts, and releases the slave module's namespace (a borrowed reference) once more at
+every instantiation, which corrupts the heap when the interpreter is finalised: the abort at exit of
+C hosts (``free(): corrupted unsorted chunks``). None of that can be mended from the Python side.
+Only Linux x86-64 is built.
 
 A build is skipped when a digest of all these inputs (the pythonfmu version, the wrapper's source,
 the Python and the run-time packages included) equals the one recorded for the existing ``.fmu``

@@ -21,8 +21,10 @@
  * - outside a Python process it starts the interpreter itself (libpython is linked with an rpath,
  *   its symbols are made global for numpy's extension modules, so no LD_PRELOAD is needed;
  *   PYTHONHOME defaults to the prefix of the Python the FMU was built with), never installs signal
- *   handlers and never finalises the interpreter (the library is marked nodelete): finalising
- *   CPython at unload with scipy loaded is what made non-Python hosts abort at exit;
+ *   handlers and never finalises the interpreter (the library is marked nodelete), so a host may
+ *   unload and load FMUs again; every reference it takes is released once (pythonfmu 0.7.0's
+ *   loader releases the borrowed PyModule_GetDict() of the slave module at each instantiation,
+ *   and finalising that damaged heap is the abort at exit non-Python hosts saw);
  * - a bundled module whose file is gone (a host deleted an FMU's extraction folder) is never
  *   reused: it is imported again from the FMU being instantiated, so FMUs of one build load one
  *   after another in any order and share one interpreter while their folders exist;
