@@ -1,7 +1,7 @@
 """API misuse never corrupts the host: seeded random sequences of wrong calls (``misuse.py``), and
-"bad value reference, free, new instance, full run" repeated twenty times, each FMU in a child
-process so that a crash or a hang fails the test. The CI size is small; the ``slow`` versions are
-the full size (1000 misuse cases per FMU; twenty repetitions with 10 s runs)."""
+"bad value reference, free, new instance, full run" repeated, each FMU in a child process so that a
+crash or a hang fails the test. The CI size is small (100 cases, five repetitions with 0.2 s runs);
+the ``slow`` version is the full size (1000 misuse cases per FMU; twenty repetitions with 10 s runs)."""
 
 import json
 import subprocess
@@ -33,7 +33,7 @@ def _misuse(path, cases, seed, repeats, steps, timeout):
 @pytest.mark.fmu
 @pytest.mark.parametrize("model_id", MODEL_IDS)
 def test_api_misuse_gives_the_standard_statuses_and_leaves_the_host_healthy(built_fmus, model_id):
-    _misuse(built_fmus[model_id], cases=120, seed=2026 + MODEL_IDS.index(model_id), repeats=20, steps=40, timeout=300)
+    _misuse(built_fmus[model_id], cases=100, seed=2026 + MODEL_IDS.index(model_id), repeats=5, steps=40, timeout=300)
 
 
 @pytest.mark.slow
