@@ -68,3 +68,26 @@ def test_fmus_side_by_side_share_the_interpreter_and_reload_from_new_folders(bui
         for k, mid in enumerate(ids):
             assert r["rows"][k] == lone_runs[mid], f"{mid} side by side differs from its lone run"
     assert rounds[0]["folders"][0] != rounds[1]["folders"][0]
+
+
+_SIMULATE = """
+import json, sys
+import fmpy
+out = []
+for path in sys.argv[1:]:
+    r = fmpy.simulate_fmu(path, stop_time=0.5, output_interval=0.005)
+    out.append([len(r), float(r[-1][1])])
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.fmu
+def test_fmpy_simulate_fmu_of_one_fmu_after_another(built_fmus):
+    # what a notebook does: fmpy.simulate_fmu extracts each FMU into a new folder and deletes it after
+    order = ["EstimatorDiscretization", "EstimatorUsque", "CubeSatPlant", "EstimatorDiscretization"]
+    proc = subprocess.run([sys.executable, "-c", _SIMULATE, *(str(built_fmus[m]) for m in order)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    runs = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert [n for n, _ in runs] == [101] * len(order)
+    assert runs[0] == runs[-1]
