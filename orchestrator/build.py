@@ -27,7 +27,8 @@ ROOT = Path(__file__).resolve().parent.parent
 FMU_DIR = ROOT / "fmus"
 PACKAGES = ("plant_src", "estimator_src")
 SHARED = ("lct_common",)
-_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "fmu", "*.egg-info")
+_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "fmu", "native", "*.egg-info")
+"""Left out of the bundled packages: the FMU scripts, caches, and the C sources of the native FMUs."""
 
 
 @dataclass(frozen=True)
@@ -148,4 +149,7 @@ def build_all(force: bool = False, only: list[str] | None = None, echo=print) ->
         path, rebuilt = build_one(src, force=force)
         echo(f"{'built  ' if rebuilt else 'up to date'} {path.relative_to(ROOT)}")
         paths.append(path)
+    from orchestrator.native import build_native_all  # the C twins of the estimators, from the twins just built
+
+    paths += build_native_all(force=force, only=only, echo=echo)
     return paths

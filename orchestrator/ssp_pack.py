@@ -79,6 +79,9 @@ def pack_all(out_dir: Path = FMU_DIR, echo=print, **kw) -> list[Path]:
         p = pack(Path(out_dir) / f"study_{regime}.ssp", scenario=regime, study=True, **kw)
         echo(f"packed {p}")
         paths.append(p)
+    from orchestrator.native import pack_native_all  # the same archives with the native estimator FMUs
+
+    paths += pack_native_all(out_dir, echo=echo, **kw)
     return paths
 
 

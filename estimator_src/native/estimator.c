@@ -1,0 +1,62 @@
+/* The estimators' shared pieces (see estimator.h), compiled with each FMU's variables.h. */
+#include "estimator.h"
+
+#include <math.h>
+#include <stdio.h>
+
+#include "model.h"
+#include "variables.h"
+
+/* estimator_src.base.update_taken: the ADCS update detection of EstimatorCore.step. */
+int update_taken(UpdateCounter *cnt, int reset, double count) {
+    if (cnt->started == 0.0) {
+        cnt->started = 1.0;
+        cnt->last_count = count;
+        return reset && count > 0;
+    }
+    if (count != cnt->last_count) {
+        cnt->last_count = count;
+        cnt->n_updates += 1.0;
+        return reset;
+    }
+    return 0;
+}
+
+/* EstimatorCore.__init__: q0 / |q0| (a zero q0 gives NaN there too, and the outputs are refused). */
+void estimator_base_start(EstimatorBase *b, const double *v) {
+    const double *q0 = v + VR_q0;
+    const double n = sqrt(q0[0] * q0[0] + q0[1] * q0[1] + q0[2] * q0[2] + q0[3] * q0[3]);
+    b->reset = v[VR_reset] != 0.0;
+    for (int i = 0; i < 4; ++i) b->q0[i] = q0[i] / n;
+    b->cnt.started = b->cnt.last_count = b->cnt.n_updates = 0.0;
+}
+
+/* The checks of VectorSlave.do_step (lct_common/fmu_adapter.py), in its order and with its words. */
+int estimator_check_inputs(const double *v, double h, char *msg, size_t n) {
+    if (!(h > 0.0) || !isfinite(h)) {
+        snprintf(msg, n, "communication step size must be positive and finite, got %.17g", h);
+        return MODEL_REFUSED;
+    }
+    for (size_t vr = 0; vr < N_VARS; ++vr) {
+        const VariableInfo *var = &VARIABLES[vr];
+        if (var->causality == VC_INPUT && var->type == VT_REAL && !isfinite(v[vr])) {
+            snprintf(msg, n, "input %s is not finite (%g)", var->name, v[vr]);
+            return MODEL_REFUSED;
+        }
+    }
+    const double *q = v + VR_q_adcs;
+    const double nq = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    if (!(fabs(nq - 1.0) <= QUAT_NORM_TOL)) {
+        snprintf(msg, n, "input q_adcs is not a unit quaternion (norm %.9g)", nq);
+        return MODEL_REFUSED;
+    }
+    return MODEL_OK;
+}
+
+/* EstimatorSlave._write_outputs. */
+void estimator_write_outputs(double *v, const double q_hat[4], const double omega_hat[3], const double *diag,
+                             size_t vr_diag, size_t ndiag) {
+    for (int i = 0; i < 4; ++i) v[VR_q_hat + i] = q_hat[i];
+    for (int i = 0; i < 3; ++i) v[VR_omega_hat + i] = omega_hat[i];
+    for (size_t i = 0; i < ndiag; ++i) v[vr_diag + i] = diag[i];
+}

@@ -1,0 +1,137 @@
+/*
+ * USQUE, the UnScented QUaternion Estimator of Crassidis & Markley (2003), as the paper uses it
+ * (Eq. 8-12, 17-20), with the 1 Hz reset to the ADCS attitude. Twin of estimator_src/usque.py.
+ *
+ * State x = [dp; beta]: dp the local attitude error about q_ref (Eq. 8-9), beta the gyro bias in the
+ * LCT frame (rad/s). Gyro model Eq. 11: omega_gyro = R_LCT<-B omega_B + beta + eta_v, beta_dot = eta_u;
+ * propagation with omega_B = R_LCT<-B (omega_gyro - beta), R = diag(-1, -1, 1) (Eq. 1). Measurement
+ * Eq. 12: y = A(q) b_ref + v with y = R_LCT<-B b_magn, R = sigma_magn^2 I (Eq. 20).
+ * A step from t to t + h: measurement update at t with the sigma points propagated in the previous
+ * step (drawn afresh after a reset), fold and reset of dp, sigma points of P + Qbar about q_hat, each
+ * propagated with its own bias, predicted moments plus Qbar again, with
+ * Qbar = h/2 blkdiag((sigma_v^2 - sigma_u^2 h^2 / 6) I3, sigma_u^2 I3) (Eq. 19).
+ * Reset at an ADCS update: q_ref := q_adcs, dp := 0, attitude block of P := sigma_reset_att^2 I,
+ * cross terms zeroed; the bias and its covariance are kept.
+ */
+#include <math.h>
+#include <stdio.h>
+
+#include "attitude.h"
+#include "estimator.h"
+#include "filter_params.h"
+#include "model.h"
+#include "unscented.h"
+#include "variables.h"
+
+#define N_DIAG 6 /* bias_hat (3, LCT), sigma_att, sigma_bias, dp_norm */
+
+typedef struct {
+    EstimatorBase base;
+    UnscentedState f;
+    double sigma_v, sigma_u, sigma_magn, sr2; /* rad/s^(1/2), rad/s^(3/2), T, rad^2 */
+} Usque;
+
+/* usque_diagnostics: the ICD's diagnostic outputs in the order the FMU declares them. */
+static void diagnostics(UnscentedState *f) {
+    for (int i = 0; i < 3; ++i) f->diag[i] = f->x[3 + i];
+    f->diag[3] = ukf_sigma_block(f, 0);
+    f->diag[4] = ukf_sigma_block(f, 1);
+    f->diag[5] = f->dp_norm;
+}
+
+static void write_outputs(const Usque *s, double *v) {
+    estimator_write_outputs(v, s->f.q_hat, s->f.omega_hat, s->f.diag, VR_bias_hat, N_DIAG);
+}
+
+/* Usque.__init__: the preset with the overrides, x0 = [0; beta0], P0 = blkdiag(sigma_dp0^2 I,
+ * sigma_beta0^2 I) (Eq. 17). */
+static int start(void *state, double *v, char *msg, size_t n) {
+    Usque *s = state;
+    UnscentedState *f = &s->f;
+    int t, r;
+    estimator_base_start(&s->base, v);
+    *f = (UnscentedState){0};
+    for (int i = 0; i < 4; ++i) f->q_hat[i] = s->base.q0[i];
+    if (!preset_index(v[VR_tuning], v[VR_regime], &t, &r, msg, n)) return MODEL_FAILED;
+    UsqueTuning tun = USQUE_PRESETS[t][r];
+    USQUE_TUNING_FIELDS(tun, v, APPLY_OVERRIDE)
+    s->sigma_v = tun.sigma_v;
+    s->sigma_u = tun.sigma_u;
+    s->sigma_magn = tun.sigma_magn;
+    s->sr2 = pow(tun.sigma_reset_att, 2.0);
+    for (int i = 0; i < 4; ++i) f->q_ref[i] = s->base.q0[i];
+    for (int i = 0; i < 3; ++i) f->x[3 + i] = tun.beta0;
+    const double p_att = pow(tun.sigma_dp0, 2.0), p_bias = pow(tun.sigma_beta0, 2.0);
+    for (int i = 0; i < 3; ++i) {
+        f->p[i][i] = p_att;
+        f->p[3 + i][3 + i] = p_bias;
+    }
+    diagnostics(f);
+    write_outputs(s, v);
+    return MODEL_OK;
+}
+
+/* usque_advance: one step from the samples as the LCT delivers them. */
+static int advance(Usque *s, double h, const double *omega_L, const double *b_magn_L, const double *b_N) {
+    UnscentedState *f = &s->f;
+    const double sigma_v = s->sigma_v, sigma_u = s->sigma_u;
+    int rep;
+    /* 1. measurement update at t (Eq. 12), the magnetometer sample in body axes (Eq. 1) */
+    f->z[0] = -b_magn_L[0];
+    f->z[1] = -b_magn_L[1];
+    f->z[2] = b_magn_L[2];
+    if (f->have_sigma == 0.0) {
+        if ((rep = ukf_draw_sigma(f, f->q_ref)) < 0) return MODEL_FAILED;
+        f->repairs += rep;
+    }
+    for (int k = 0; k < UKF_N_SIGMA; ++k) rotate(f->qs[k], b_N, f->zs[k]);
+    const double r2 = s->sigma_magn * s->sigma_magn;
+    f->r_diag[0] = r2;
+    f->r_diag[1] = r2;
+    f->r_diag[2] = r2;
+    if (!ukf_measurement_update(f, 3)) f->skipped += 1.0; /* a degenerate measurement: keep the prediction */
+    /* 2. fold dp into the attitude, then reset dp (Eq. 9, 24) */
+    ukf_fold(f);
+    /* 3. sigma points of (x, P + Qbar) about q_hat (Eq. 19) */
+    const double q_att = 0.5 * h * (sigma_v * sigma_v - sigma_u * sigma_u * h * h / 6.0);
+    const double q_bias = 0.5 * h * sigma_u * sigma_u;
+    ukf_add_diagonal(f, q_att, q_bias);
+    if ((rep = ukf_draw_sigma(f, f->q_hat)) < 0) return MODEL_FAILED;
+    f->repairs += rep;
+    /* 4. each sigma point propagated with its own bias, omega_B = R_LCT<-B (omega_gyro - beta_k) (Eq. 1, 11) */
+    const double g0 = omega_L[0], g1 = omega_L[1], g2 = omega_L[2];
+    for (int k = 0; k < UKF_N_SIGMA; ++k) {
+        const double *c = f->chi[k];
+        const double w[3] = {-(g0 - c[3]), -(g1 - c[4]), g2 - c[5]};
+        rotvec_step(w, h, f->qs[k], f->qs[k]);
+    }
+    ukf_to_local_errors(f);
+    /* 5. predicted mean and covariance, plus Qbar again */
+    ukf_predicted_moments(f);
+    ukf_add_diagonal(f, q_att, q_bias);
+    for (int i = 0; i < 4; ++i) f->q_ref[i] = f->qs[0][i];
+    f->have_sigma = 1.0;
+    ukf_output_attitude(f);
+    /* outputs: the bias-corrected rate in body axes, the diagnostics */
+    f->omega_hat[0] = -(omega_L[0] - f->x[3]);
+    f->omega_hat[1] = -(omega_L[1] - f->x[4]);
+    f->omega_hat[2] = omega_L[2] - f->x[5];
+    diagnostics(f);
+    return MODEL_OK;
+}
+
+/* usque_step: the input check, the ADCS-update detection and reset, the step, the outputs. */
+static int step(void *state, double *v, double h, char *msg, size_t n) {
+    Usque *s = state;
+    const int rc = estimator_check_inputs(v, h, msg, n);
+    if (rc != MODEL_OK) return rc;
+    if (update_taken(&s->base.cnt, s->base.reset, v[VR_adcs_count])) ukf_reset_attitude(&s->f, v + VR_q_adcs, s->sr2);
+    if (advance(s, h, v + VR_omega_gyro, v + VR_b_magn, v + VR_b_ref) != MODEL_OK) {
+        snprintf(msg, n, "ValueError in step: covariance not positive definite after repair");
+        return MODEL_FAILED;
+    }
+    write_outputs(s, v);
+    return ukf_repair_warning(&s->f, "USQUE", msg, n) ? MODEL_WARNING : MODEL_OK;
+}
+
+const ModelInterface MODEL_INTERFACE = {sizeof(Usque), start, step};
