@@ -26,6 +26,9 @@ def _common(p, default_out):
     p.add_argument("--window", type=float, default=200.0, help="convergence window excluded from RMSEs, s")
     p.add_argument("--out", type=Path, default=ROOT / default_out, help=f"output folder (default {default_out}/)")
     p.add_argument("--no-build", action="store_true", help="use the FMUs in fmus/ as they are")
+    p.add_argument("--native", action="store_true",
+                   help="run the estimators' native C FMUs (fmus/native/, the *_native.ssp archives) instead of the "
+                        "Python ones")
 
 
 def _check_args(args) -> None:
@@ -70,6 +73,10 @@ def run_run(args) -> int:
                                 convergence=args.scenario.startswith("convergence"), determined_table=False,
                                 consistent_table=False)
     tasks = [t for t in tasks if t.scenario == args.scenario]
+    if args.native:
+        from orchestrator.native import use_native
+
+        use_native(tasks)
     workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
     if workers < 1:
         raise SystemExit(f"error: --workers must be at least 1, got {workers}")
@@ -115,6 +122,10 @@ def run_study(args) -> int:
                        args.plant_step, determined_table=not args.no_determined,
                        consistent_table=args.consistent, separate=args.separate,
                        parts=args.parts)
+    from orchestrator import native
+
+    if args.native:
+        native.use_native(tasks)
     results = study.run_study(tasks, args.out, args.window, jobs=args.jobs)
     if args.separate:
         system = ("`ssp/SystemStructure.ssd` (the plant and the five estimators), one run per result "
@@ -142,6 +153,7 @@ def run_study(args) -> int:
                      "`ssp/nominal.ssv` "
                      "(ω0 = [0.01, 0.01, 0.01] rad/s, Eq. 4 pointing), q0 = [0, 0, 0, 1]; convergence results with "
                      "`reset = false`",
+        "estimator implementation": native.implementation(tasks[0].ssp),
         "wall time of the study": f"{time.perf_counter() - t0:.1f} s",
     }
     path = report.write_report(args.out, results, setup)

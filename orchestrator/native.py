@@ -318,12 +318,13 @@ def use_native(tasks) -> None:
 
 def implementation(ssp: str | Path) -> str:
     """Which implementation of the estimators an archive carries, read from their FMUs' model
-    descriptions: e.g. ``native C (cubesat-lct native C ...)`` or ``Python (PythonFMU 0.7.0)``."""
+    descriptions (their ``generationTool``): the native C FMUs, or Python FMUs (PythonFMU 0.7.0)."""
     tools = set()
     with zipfile.ZipFile(ssp) as zf:
         for name in zf.namelist():
             if Path(name).stem in MODELS and name.endswith(".fmu"):
                 with zipfile.ZipFile(io.BytesIO(zf.read(name))) as fmu:
                     tools.add(etree.fromstring(fmu.read("modelDescription.xml")).get("generationTool"))
-    kinds = sorted(("native C" if t == GENERATION_TOOL else "Python") + f" ({t})" for t in tools)
+    kinds = sorted("native C FMUs (`estimator_src/native/`, built into `fmus/native/`)" if t == GENERATION_TOOL
+                   else f"Python FMUs ({t})" for t in tools)
     return ", ".join(kinds) or "(no estimator FMU)"
