@@ -1,0 +1,270 @@
+"""Benchmark of the native (C) estimator FMUs against their Python twins: prints its figures and
+writes ``benchmarks/results/bench_native.json``.
+
+1. Per-step cost of each estimator FMU alone, native beside Python, each FMU in a fresh process
+   loaded by fmpy's ``FMU2Slave``, fed the same plausible inputs (unit ``q_adcs``, an ADCS update
+   every second) for ``--steps`` steps. A step is set the inputs + doStep + get the outputs, timed
+   two ways: (a) through fmpy's ``FMU2Slave`` methods (``setReal``, ``setInteger``, ``doStep``,
+   ``getReal``: lists converted at every call), and (b) through the same library's FMI functions
+   called with arrays built once, as the master calls them (``orchestrator.master``: ctypes
+   prototypes on raw addresses); the doStep share is that loop minus the same loop without doStep.
+   The figures are CPU time of the process per step (this project's machine is shared: wall time
+   per step changed by 3x from one minute to the next, CPU time much less); the wall time is
+   written too. Target: native USQUE at most 1/4 of Python's.
+2. The full default study, ``lctsim study`` and ``lctsim study --native``, one after the other in
+   this run (``--no-build``), with the wall time of each, the CPU time of its processes, and the
+   ratios (target: at least 2x).
+3. Where the native study's time goes, from its own timing files: per regime run, the plant's FMI
+   calls, the estimators' FMI calls, the master's own loop, and the rest of the run (loading and
+   initialising the FMUs, writing the recording, metrics, figures); then what the study adds
+   around the runs (processes, the report). The per-component figures of both studies (doStep +
+   get/set per step inside the co-simulation) are printed beside each other.
+
+Usage: ``python benchmarks/bench_native.py [--steps 20000] [--no-study]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+_IO = ctypes.PYFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+_STEP = ctypes.PYFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+
+
+def _inputs(md):
+    """Input value references and one row of plausible values per 200 steps (1 s)."""
+    import numpy as np
+
+    real_in = [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
+    count_vr = next(v.valueReference for v in md.modelVariables if v.name == "adcs_count")
+    rng = np.random.default_rng(0)
+    rows = []
+    for k in range(200):
+        row = []
+        for v in real_in:
+            base, _, idx = v.name.partition("[")
+            i = int(idx[:-1]) - 1
+            if base == "q_adcs":
+                row.append([0.0, 0.6, 0.0, 0.8][i])
+            elif base in ("omega_gyro", "omega_adcs"):
+                row.append(0.01 * (i + 1) + rng.normal(0.0, 2e-3))
+            elif base in ("b_magn", "b_ref"):
+                row.append(3e-5 * (0.5 + 0.1 * i) + rng.normal(0.0, 2e-8))
+            else:
+                row.append(rng.normal(0.0, 1e-7))
+        rows.append(row)
+    return [v.valueReference for v in real_in], count_vr, rows
+
+
+def step_cost(fmu_path: str, n_steps: int, h: float = 0.005) -> dict:
+    """µs per step of one FMU, (a) through FMU2Slave's methods, (b) through raw FMI calls."""
+    import numpy as np
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(fmu_path)
+    unzip = extract(fmu_path)
+    in_vrs, count_vr, rows = _inputs(md)
+    out_vrs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    res = {}
+
+    def new():
+        s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="bench")
+        s.instantiate(loggingOn=False)
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        return s
+
+    s = new()
+    warm = min(2000, n_steps // 4)
+    for k in range(n_steps + warm):
+        if k == warm:
+            c0, w0 = time.process_time(), time.perf_counter()
+        s.setReal(in_vrs, rows[k % 200])
+        s.setInteger([count_vr], [1 + k // 200])
+        s.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+        s.getReal(out_vrs)
+    res["fmpy_api_us"] = (time.process_time() - c0) / n_steps * 1e6
+    res["fmpy_api_wall_us"] = (time.perf_counter() - w0) / n_steps * 1e6
+    s.terminate()
+    s.freeInstance()
+
+    s = new()
+    dll, comp = s.dll, s.component
+
+    def raw(proto, name):
+        return proto(ctypes.cast(getattr(dll, name), ctypes.c_void_p).value)
+
+    set_real, set_int, get_real, do_step = (raw(_IO, "fmi2SetReal"), raw(_IO, "fmi2SetInteger"),
+                                            raw(_IO, "fmi2GetReal"), raw(_STEP, "fmi2DoStep"))
+    ivr = np.array(in_vrs, dtype=np.uint32)
+    ovr = np.array(out_vrs, dtype=np.uint32)
+    cvr = np.array([count_vr], dtype=np.uint32)
+    vals = np.ascontiguousarray(rows, dtype=np.float64)
+    cnt = np.zeros(1, dtype=np.int32)
+    out = np.zeros(len(out_vrs))
+    a_ivr, a_ovr, a_cvr, a_cnt, a_out = (ivr.ctypes.data, ovr.ctypes.data, cvr.ctypes.data, cnt.ctypes.data,
+                                         out.ctypes.data)
+    a_vals = [vals[k].ctypes.data for k in range(200)]
+    ni, no = len(in_vrs), len(out_vrs)
+
+    def loop(first, n, step):
+        """CPU seconds of n steps from step index ``first``: set, (doStep), get."""
+        c = time.process_time()
+        for k in range(first, first + n):
+            set_real(comp, a_ivr, ni, a_vals[k % 200])
+            cnt[0] = 1 + k // 200
+            set_int(comp, a_cvr, 1, a_cnt)
+            if step and do_step(comp, k * h, h, 1):
+                raise RuntimeError("fmi2DoStep failed")
+            get_real(comp, a_ovr, no, a_out)
+        return time.process_time() - c
+
+    loop(0, warm, True)
+    w0 = time.perf_counter()
+    with_step = loop(warm, n_steps, True)
+    wall = time.perf_counter() - w0
+    io_only = loop(warm + n_steps, n_steps, False)  # the same calls without doStep
+    res["raw_us"] = with_step / n_steps * 1e6
+    res["raw_wall_us"] = wall / n_steps * 1e6
+    res["raw_get_set_us"] = io_only / n_steps * 1e6
+    res["raw_do_step_us"] = res["raw_us"] - res["raw_get_set_us"]
+    res["outputs_finite"] = bool(np.isfinite(out).all())
+    return res
+
+
+def _in_fresh_process(fn, *args):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("forkserver")) as pool:
+        return pool.submit(fn, *args).result()
+
+
+def run_study(out: Path, native: bool) -> tuple[float, float]:
+    """Wall time and CPU time (of the study's processes) of one ``lctsim study``."""
+    import resource
+
+    cmd = [sys.executable, "-m", "orchestrator.cli", "study", "--no-build", "--out", str(out)]
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd + (["--native"] if native else []), cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (ru.ru_utime - ru0.ru_utime) + (ru.ru_stime - ru0.ru_stime)
+
+
+def where_time_goes(out: Path, study_wall_s: float) -> dict:
+    """The study's time by part, from the files it wrote (see the module docstring)."""
+    runs = {}
+    for regime in ("dynamic", "nominal"):
+        summary = json.loads((out / "runs" / f"{regime}.json").read_text())
+        timing = json.loads((out / "runs" / f"{regime}.timing.json").read_text())
+        per = {k: v["total_us"] for k, v in timing["run_wall_per_step_us"].items()}
+        steps = round(timing["simulated_s"] / 0.005)
+        plant = per["plant"] * steps * 1e-6
+        ests = sum(v for k, v in per.items() if k != "plant") * steps * 1e-6
+        loop = timing["wall_s"]
+        runs[summary["task"]["name"]] = {
+            "task_wall_s": round(summary["task_wall_s"], 2), "cosim_loop_s": round(loop, 2),
+            "plant_fmi_calls_s": round(plant, 2), "estimator_fmi_calls_s": round(ests, 2),
+            "master_own_loop_s": round(loop - plant - ests, 2),
+            "load_init_record_metrics_figures_s": round(summary["task_wall_s"] - loop, 2),
+            "estimator_instances": len(per) - 1,
+        }
+    longest = max(r["task_wall_s"] for r in runs.values())
+    return {"runs": runs, "study_wall_s": round(study_wall_s, 1),
+            "around_the_runs_s": round(study_wall_s - longest, 1)}
+
+
+def per_component(out: Path) -> dict:
+    """doStep + get/set per step of every component inside the study's co-simulation (µs)."""
+    res = {}
+    for regime in ("dynamic", "nominal"):
+        timing = json.loads((out / "runs" / f"{regime}.timing.json").read_text())
+        res[regime] = {k: round(v["total_us"], 2) for k, v in timing["run_wall_per_step_us"].items()}
+    return res
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=20000, help="timed steps per FMU (default 20000)")
+    ap.add_argument("--no-study", action="store_true", help="skip the two full studies")
+    args = ap.parse_args(argv)
+
+    from orchestrator import native, ssp_pack
+    from orchestrator.build import FMU_DIR, build_all
+
+    build_all(echo=lambda *_: None)
+    ssp_pack.pack_all(FMU_DIR, echo=lambda *_: None)
+    result = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                          "platform": platform.platform()},
+              "steps": args.steps, "per_step_us": {},
+              "targets": {"usque_native_over_python_max": 0.25, "study_speedup_min": 2.0}}
+    print(f"per-step cost (set inputs + doStep + get outputs), CPU time, {args.steps} steps, each FMU in a fresh "
+          "process:")
+    print(f"  {'FMU':<24} {'fmpy API: Python':>17} {'native':>8} {'ratio':>6}   "
+          f"{'raw FMI calls: Python':>21} {'native':>8} {'ratio':>6}")
+    for ident in native.MODELS:
+        py = _in_fresh_process(step_cost, str(FMU_DIR / f"{ident}.fmu"), args.steps)
+        nat = _in_fresh_process(step_cost, str(native.fmu_path(ident)), args.steps)
+        r_api, r_raw = nat["fmpy_api_us"] / py["fmpy_api_us"], nat["raw_us"] / py["raw_us"]
+        result["per_step_us"][ident] = {"python": {k: round(v, 3) if isinstance(v, float) else v for k, v in py.items()},
+                                        "native": {k: round(v, 3) if isinstance(v, float) else v for k, v in nat.items()},
+                                        "ratio_fmpy_api": round(r_api, 3), "ratio_raw": round(r_raw, 3)}
+        print(f"  {ident:<24} {py['fmpy_api_us']:14.2f} µs {nat['fmpy_api_us']:5.2f} µs {r_api:6.3f}   "
+              f"{py['raw_us']:18.2f} µs {nat['raw_us']:5.2f} µs {r_raw:6.3f}")
+    u = result["per_step_us"]["EstimatorUsque"]
+    print(f"  USQUE native/Python: {u['ratio_raw']:.3f} with the master's raw calls, {u['ratio_fmpy_api']:.3f} through "
+          f"FMU2Slave's methods (target <= 0.25); native USQUE doStep alone {u['native']['raw_do_step_us']:.2f} µs "
+          f"against {u['python']['raw_do_step_us']:.2f} µs")
+    if not args.no_study:
+        base = ROOT / "benchmarks" / "results"
+        out_py, out_nat = base / "study_python", base / "study_native"
+        wall_py, cpu_py = run_study(out_py, native=False)
+        wall_nat, cpu_nat = run_study(out_nat, native=True)
+        result["study"] = {"python_wall_s": round(wall_py, 1), "native_wall_s": round(wall_nat, 1),
+                           "speedup": round(wall_py / wall_nat, 2),
+                           "python_cpu_s": round(cpu_py, 1), "native_cpu_s": round(cpu_nat, 1),
+                           "cpu_ratio": round(cpu_py / cpu_nat, 2),
+                           "python": where_time_goes(out_py, wall_py), "native": where_time_goes(out_nat, wall_nat),
+                           "per_component_us": {"python": per_component(out_py), "native": per_component(out_nat)}}
+        print(f"full default study: Python FMUs {wall_py:.1f} s, native FMUs {wall_nat:.1f} s: "
+              f"{wall_py / wall_nat:.2f}x faster (target >= 2x); CPU time of its processes {cpu_py:.1f} s and "
+              f"{cpu_nat:.1f} s: {cpu_py / cpu_nat:.2f}x")
+        for kind in ("python", "native"):
+            w = result["study"][kind]
+            print(f"  {kind} study, where the time goes ({w['study_wall_s']} s; {w['around_the_runs_s']} s around the "
+                  "two parallel runs: processes, report):")
+            for name, r in w["runs"].items():
+                print(f"    {name}: {r['task_wall_s']} s = co-simulation loop {r['cosim_loop_s']} s (plant FMI calls "
+                      f"{r['plant_fmi_calls_s']} s, {r['estimator_instances']} estimator instances "
+                      f"{r['estimator_fmi_calls_s']} s, master's own loop {r['master_own_loop_s']} s) + loading, "
+                      f"recording, metrics, figures {r['load_init_record_metrics_figures_s']} s")
+        pc = result["study"]["per_component_us"]
+        print("  per step inside the co-simulation, doStep + get/set (dynamic regime): " + ", ".join(
+            f"{k} {pc['python']['dynamic'][k]:.1f} -> {v:.1f} µs" for k, v in pc["native"]["dynamic"].items()))
+    dest = ROOT / "benchmarks" / "results" / "bench_native.json"
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    dest.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {dest.relative_to(ROOT)}")
+    sys.stdout.flush()
+    os._exit(0)  # pythonfmu's teardown at exit can abort after the work is done (README)
+
+
+if __name__ == "__main__":
+    main()
