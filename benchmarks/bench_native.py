@@ -14,10 +14,10 @@ writes ``benchmarks/results/bench_native.json``.
 2. The full default study, ``lctsim study`` and ``lctsim study --native``, one after the other in
    this run (``--no-build``), with the wall time of each, the CPU time of its processes, and the
    ratios (target: at least 2x).
-3. Where the native study's time goes, from its own timing files: per regime run, the plant's FMI
-   calls, the estimators' FMI calls, the master's own loop, and the rest of the run (loading and
-   initialising the FMUs, writing the recording, metrics, figures); then what the study adds
-   around the runs (processes, the report). The per-component figures of both studies (doStep +
+3. Where each study's time goes, from its own timing files: per regime run, the co-simulation
+   loop split into the plant's FMI calls, the estimators' FMI calls and the master's own loop;
+   and what lies outside the loops (processes, loading and initialising the FMUs, writing the
+   recordings, metrics, figures, the report) as the study's wall time minus the longer loop. The per-component figures of both studies (doStep +
    get/set per step inside the co-simulation) are printed beside each other.
 
 Usage: ``python benchmarks/bench_native.py [--steps 20000] [--no-study]``.
@@ -180,15 +180,32 @@ def where_time_goes(out: Path, study_wall_s: float) -> dict:
         ests = sum(v for k, v in per.items() if k != "plant") * steps * 1e-6
         loop = timing["wall_s"]
         runs[summary["task"]["name"]] = {
-            "task_wall_s": round(summary["task_wall_s"], 2), "cosim_loop_s": round(loop, 2),
-            "plant_fmi_calls_s": round(plant, 2), "estimator_fmi_calls_s": round(ests, 2),
-            "master_own_loop_s": round(loop - plant - ests, 2),
-            "load_init_record_metrics_figures_s": round(summary["task_wall_s"] - loop, 2),
+            "cosim_loop_s": round(loop, 2), "plant_fmi_calls_s": round(plant, 2),
+            "estimator_fmi_calls_s": round(ests, 2), "master_own_loop_s": round(loop - plant - ests, 2),
             "estimator_instances": len(per) - 1,
         }
-    longest = max(r["task_wall_s"] for r in runs.values())
+    longest = max(r["cosim_loop_s"] for r in runs.values())
     return {"runs": runs, "study_wall_s": round(study_wall_s, 1),
-            "around_the_runs_s": round(study_wall_s - longest, 1)}
+            "outside_the_loops_s": round(study_wall_s - longest, 1),
+            "recording_files_one_regime_s": round(recording_write_s(out, "dynamic"), 1)}
+
+
+def recording_write_s(out: Path, regime: str) -> float:
+    """Seconds to write one regime's result files again (``.npz``, ``.csv``, ``.json``), from the
+    recordings the study wrote: an upper bound of the study's own writing (it compresses the plant
+    columns the views share once)."""
+    import tempfile
+
+    from orchestrator import recorder
+
+    total = 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for view in (regime, f"{regime}_determined", f"convergence_{regime}"):
+            data = recorder.RunData.load(out / "runs" / f"{view}.npz")
+            t0 = time.perf_counter()
+            recorder.write_run(Path(tmp), view, data.columns, data.rows, data.summary, {}, 0.005)
+            total += time.perf_counter() - t0
+    return total
 
 
 def per_component(out: Path) -> dict:
@@ -248,13 +265,14 @@ def main(argv=None) -> int:
               f"{cpu_nat:.1f} s: {cpu_py / cpu_nat:.2f}x")
         for kind in ("python", "native"):
             w = result["study"][kind]
-            print(f"  {kind} study, where the time goes ({w['study_wall_s']} s; {w['around_the_runs_s']} s around the "
-                  "two parallel runs: processes, report):")
+            print(f"  {kind} study ({w['study_wall_s']} s), where the time goes: the two regimes run side by side;")
             for name, r in w["runs"].items():
-                print(f"    {name}: {r['task_wall_s']} s = co-simulation loop {r['cosim_loop_s']} s (plant FMI calls "
-                      f"{r['plant_fmi_calls_s']} s, {r['estimator_instances']} estimator instances "
-                      f"{r['estimator_fmi_calls_s']} s, master's own loop {r['master_own_loop_s']} s) + loading, "
-                      f"recording, metrics, figures {r['load_init_record_metrics_figures_s']} s")
+                print(f"    {name}: co-simulation loop {r['cosim_loop_s']} s = plant FMI calls {r['plant_fmi_calls_s']} s"
+                      f" + {r['estimator_instances']} estimator instances' FMI calls {r['estimator_fmi_calls_s']} s"
+                      f" + the master's own loop {r['master_own_loop_s']} s")
+            print(f"    outside the loops (processes, FMU loading and initialisation, writing the recordings, "
+                  f"metrics, figures, report): {w['outside_the_loops_s']} s, of which writing one regime's result "
+                  f"files takes at most {w['recording_files_one_regime_s']} s")
         pc = result["study"]["per_component_us"]
         print("  per step inside the co-simulation, doStep + get/set (dynamic regime): " + ", ".join(
             f"{k} {pc['python']['dynamic'][k]:.1f} -> {v:.1f} µs" for k, v in pc["native"]["dynamic"].items()))

@@ -57,7 +57,8 @@ void rotvec_quat(const double phi[3], double out[4]) {
     out[3] = cos(0.5 * ang);
 }
 
-/* The inverse of rotvec_quat for the dq4 >= 0 representative: phi = 2 atan2(|drho|, dq4) drho / |drho|. */
+/* The inverse of rotvec_quat (Crassidis & Markley 2003, Eq. 29-30) for the dq4 >= 0 representative:
+ * phi = 2 atan2(|drho|, dq4) drho / |drho|. */
 void rotvec_of(const double dq[4], double out[3]) {
     double d0 = dq[0], d1 = dq[1], d2 = dq[2], d3 = dq[3];
     if (d3 < 0.0) {
@@ -79,7 +80,8 @@ void rotvec_of(const double dq[4], double out[3]) {
     out[2] = k * d2;
 }
 
-/* Unit quaternion in the direction of q (the normalisation after every fold and propagation). */
+/* Unit quaternion in the direction of q: the normalisation after every fold (paper Eq. 9) and
+ * propagation (Eq. 6-7). */
 void normalize(const double q[4], double out[4]) {
     const double q1 = q[0], q2 = q[1], q3 = q[2], q4 = q[3];
     const double n = sqrt(q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4);

@@ -12,7 +12,7 @@ typedef struct {
     double q_hat[4], omega_hat[3];
 } Discretization;
 
-/* EstimatorCore.__init__: q_hat = q0, omega_hat = 0. */
+/* EstimatorCore.__init__: q_hat = q0 (the initial attitude of paper Table 2), omega_hat = 0. */
 static int start(void *state, double *v, char *msg, size_t n) {
     Discretization *s = state;
     (void)msg;
@@ -24,7 +24,8 @@ static int start(void *state, double *v, char *msg, size_t n) {
     return MODEL_OK;
 }
 
-/* The zero-order hold of the ADCS telemetry at an update (discretization_step). */
+/* The zero-order hold of the ADCS telemetry at an update (discretization_step), the reference of
+ * paper Eq. 27. */
 static int step(void *state, double *v, double h, char *msg, size_t n) {
     Discretization *s = state;
     const int rc = estimator_check_inputs(v, h, msg, n);

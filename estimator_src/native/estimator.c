@@ -7,7 +7,9 @@
 #include "model.h"
 #include "variables.h"
 
-/* estimator_src.base.update_taken: the ADCS update detection of EstimatorCore.step. */
+/* estimator_src.base.update_taken: the ADCS update detection of EstimatorCore.step, the 1 Hz reset of
+ * every estimator (paper, "Methods for the Attitude Knowledge Augmentation"; for the filters' covariance
+ * at a reset, Eq. 17 and 21). */
 int update_taken(UpdateCounter *cnt, int reset, double count) {
     if (cnt->started == 0.0) {
         cnt->started = 1.0;
@@ -22,7 +24,8 @@ int update_taken(UpdateCounter *cnt, int reset, double count) {
     return 0;
 }
 
-/* EstimatorCore.__init__: q0 / |q0| (a zero q0 gives NaN there too, and the outputs are refused). */
+/* EstimatorCore.__init__: q0 / |q0| (paper Table 2's initial attitude; a zero q0 gives NaN there too,
+ * and the outputs are refused). */
 void estimator_base_start(EstimatorBase *b, const double *v) {
     const double *q0 = v + VR_q0;
     const double n = sqrt(q0[0] * q0[0] + q0[1] * q0[1] + q0[2] * q0[2] + q0[3] * q0[3]);
@@ -31,7 +34,8 @@ void estimator_base_start(EstimatorBase *b, const double *v) {
     b->cnt.started = b->cnt.last_count = b->cnt.n_updates = 0.0;
 }
 
-/* The checks of VectorSlave.do_step (lct_common/fmu_adapter.py), in its order and with its words. */
+/* The checks of VectorSlave.do_step (lct_common/fmu_adapter.py), in its order and with its words: the
+ * FMI 2.0 communication step size, the inputs, the unit norm of q_adcs (a quaternion of paper Eq. 6-9). */
 int estimator_check_inputs(const double *v, double h, char *msg, size_t n) {
     if (!(h > 0.0) || !isfinite(h)) {
         snprintf(msg, n, "communication step size must be positive and finite, got %.17g", h);

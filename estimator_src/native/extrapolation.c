@@ -29,7 +29,7 @@ typedef struct {
     int method;
 } Extrapolation;
 
-/* Extrapolation.__init__ (the method checked as there). */
+/* Extrapolation.__init__ (the method checked as there): q_hat = q0 (paper Table 2). */
 static int start(void *state, double *v, char *msg, size_t n) {
     Extrapolation *s = state;
     estimator_base_start(&s->base, v);
@@ -50,7 +50,7 @@ static int start(void *state, double *v, char *msg, size_t n) {
 }
 
 /* extrapolation_on_update: q_{k-1} in the hemisphere of the new update, the interval, phi of
- * dq = q_k (x) q_{k-1}^-1, then restart from q_k. */
+ * dq = q_k (x) q_{k-1}^-1 (Crassidis & Markley 2003, Eq. 4-5), then restart from q_k. */
 static void on_update(Extrapolation *s, const double *q_adcs, const double *omega_adcs) {
     if (s->n_used > 0.0) {
         double dot = 0.0;
@@ -75,7 +75,8 @@ static void on_update(Extrapolation *s, const double *q_adcs, const double *omeg
         s->omega_hat[i] = (s->have_km1 != 0.0 && interval > 0.0) ? s->phi[i] / interval : omega_adcs[i];
 }
 
-/* extrapolation_advance: q_hat at t + h by the method; held until two updates. */
+/* extrapolation_advance: q_hat at t + h by the method (the paper's linear extrapolation, or the
+ * geodesic one with Crassidis & Markley 2003, Eq. 29-30); held until two updates. */
 static int advance(Extrapolation *s, double h, char *msg, size_t n) {
     s->elapsed += h;
     const double interval = s->interval;
@@ -99,6 +100,9 @@ static int advance(Extrapolation *s, double h, char *msg, size_t n) {
     return MODEL_OK;
 }
 
+/* extrapolation_step: the input check, an ADCS update, the extrapolation to t + h (the paper's
+ * "Discretization and Linear Extrapolation of the Attitude"; the geodesic method with Crassidis &
+ * Markley 2003, Eq. 29-30). */
 static int step(void *state, double *v, double h, char *msg, size_t n) {
     Extrapolation *s = state;
     int rc = estimator_check_inputs(v, h, msg, n);

@@ -40,6 +40,7 @@ typedef struct {
     char msg[512];
 } Instance;
 
+/* The FMI 2.0 logger callback, errors and warnings always, the rest with logging on. */
 static void log_msg(Instance *in, fmi2Status status, const char *category, const char *fmt, ...) {
     char text[1400];
     va_list ap;
@@ -62,19 +63,21 @@ static void log_msg(Instance *in, fmi2Status status, const char *category, const
 
 #define LOG_ERROR(in, ...) log_msg((in), fmi2Error, "logStatusError", __VA_ARGS__)
 
+/* The FMI 2.0 co-simulation states by name. */
 static const char *state_name(CallState s) {
     static const char *names[] = {"instantiated", "initialization mode", "step complete", "terminated"};
     return names[s];
 }
 
-/* The call is allowed in one of the states of the mask: else fmi2Error, logged. */
 #define MASK(s) (1u << (s))
+/* The call is allowed in one of the states of the mask (FMI 2.0): else fmi2Error, logged. */
 static int allowed(Instance *in, const char *call, unsigned mask) {
     if (mask & MASK(in->state)) return 1;
     LOG_ERROR(in, "[%s] %s called in state '%s'", in->name, call, state_name(in->state));
     return 0;
 }
 
+/* FMI 2.0 array arguments: vr and value are not NULL when nvr > 0. */
 static int check_array(Instance *in, const char *call, const void *vr, size_t nvr, const void *value) {
     if (nvr > 0 && !vr) {
         LOG_ERROR(in, "[%s] %s: vr is NULL with nvr = %zu", in->name, call, nvr);
@@ -87,6 +90,7 @@ static int check_array(Instance *in, const char *call, const void *vr, size_t nv
     return 1;
 }
 
+/* A value reference of this FMU (FMI 2.0) and of the type of the call. */
 static int check_vr(Instance *in, const char *call, fmi2ValueReference vr, VarType type) {
     static const char *types[] = {"Real", "Integer", "Boolean"};
     if (vr >= N_VARS) {
@@ -101,8 +105,8 @@ static int check_vr(Instance *in, const char *call, fmi2ValueReference vr, VarTy
     return 1;
 }
 
-/* Who may be set when: inputs always (after instantiation), fixed parameters before the end of
- * initialisation, outputs never. */
+/* Who may be set when (FMI 2.0): inputs always (after instantiation), fixed parameters
+ * before the end of initialisation, outputs never. */
 static int check_settable(Instance *in, const char *call, fmi2ValueReference vr) {
     const VariableInfo *var = &VARIABLES[vr];
     if (var->causality == VC_OUTPUT || var->causality == VC_LOCAL) {
@@ -118,6 +122,7 @@ static int check_settable(Instance *in, const char *call, fmi2ValueReference vr)
     return 1;
 }
 
+/* The state after fmi2Instantiate and fmi2Reset (FMI 2.0): start values, no model state. */
 static void set_start_values(Instance *in) {
     for (size_t i = 0; i < N_VARS; ++i) in->v[i] = VARIABLES[i].start;
     memset(in->model, 0, MODEL_INTERFACE.state_size);
@@ -339,6 +344,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 }
 
 /* -- unsupported: FMU state, derivatives, asynchronous steps ----------------------------------------- */
+/* A call of a capability the model description declares absent (FMI 2.0). */
 static fmi2Status unsupported(fmi2Component c, const char *call, const char *why) {
     Instance *in = c;
     if (!in) return fmi2Error;
@@ -407,6 +413,7 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
 }
 
 /* -- stepping ------------------------------------------------------------------------------------------ */
+/* Never a non-finite output behind fmi2OK: the step is refused instead (FMI 2.0 fmi2Discard). */
 static int outputs_finite(const Instance *in, const char **bad) {
     for (size_t vr = 0; vr < N_VARS; ++vr)
         if (VARIABLES[vr].causality == VC_OUTPUT && !isfinite(in->v[vr])) {

@@ -15,7 +15,7 @@ typedef struct {
     double q_hat[4], omega_hat[3];
 } Propagation;
 
-/* EstimatorCore.__init__: q_hat = q0, omega_hat = 0. */
+/* EstimatorCore.__init__: q_hat = q0 (the initial attitude of paper Table 2), omega_hat = 0. */
 static int start(void *state, double *v, char *msg, size_t n) {
     Propagation *s = state;
     (void)msg;

@@ -13,8 +13,9 @@
 /* Crassidis & Markley 2003: W0 = lambda / (n + lambda), Wi = 1 / (2 (n + lambda)). */
 double ukf_weight(int k) { return k == 0 ? UKF_LAMBDA / (N + UKF_LAMBDA) : 0.5 / (N + UKF_LAMBDA); }
 
-/* Lower Cholesky factor of the symmetric a (n x n, row stride N) into out; 0 if a is not numerically
- * positive definite (a pivot <= 0 or non-finite). unscented.chol_lower. */
+/* Lower Cholesky factor of the symmetric a (n x n, row stride N) into out, the square root of the sigma
+ * points of Crassidis & Markley 2003; 0 if a is not numerically positive definite (a pivot <= 0
+ * or non-finite). unscented.chol_lower. */
 static int chol_lower(double a[][N], double out[][N], int n) {
     for (int j = 0; j < n; ++j) {
         double s = a[j][j];
@@ -32,6 +33,7 @@ static int chol_lower(double a[][N], double out[][N], int n) {
     return 1;
 }
 
+/* P := (P + P^T) / 2, after every covariance update (Crassidis & Markley 2003). */
 static void symmetrize(double p[][N]) {
     for (int i = 0; i < N; ++i)
         for (int j = i + 1; j < N; ++j) {
@@ -42,7 +44,7 @@ static void symmetrize(double p[][N]) {
 }
 
 /* Eigen-decomposition of the symmetric a (destroyed) by cyclic Jacobi rotations: eigenvalues w,
- * eigenvectors the columns of v. */
+ * eigenvectors the columns of v (for the covariance repair of a P of Crassidis & Markley 2003). */
 static void jacobi_eigh(double a[][N], double w[N], double v[][N]) {
     for (int i = 0; i < N; ++i)
         for (int j = 0; j < N; ++j) v[i][j] = i == j ? 1.0 : 0.0;
@@ -77,7 +79,8 @@ static void jacobi_eigh(double a[][N], double w[N], double v[][N]) {
     for (int i = 0; i < N; ++i) w[i] = a[i][i];
 }
 
-/* unscented.repair_spd: non-finite entries to zero, symmetrise, clip the eigenvalues at
+/* unscented.repair_spd, for a covariance of Crassidis & Markley 2003: non-finite entries to zero,
+ * symmetrise, clip the eigenvalues at
  * max(1e-12 lambda_max, 1e-30) (the nearest SPD matrix in the Frobenius norm up to the floor). The
  * eigen-decomposition is Jacobi's here and LAPACK's in Python: a repaired covariance agrees to
  * rounding, not bit for bit. */
@@ -105,7 +108,8 @@ static void repair_spd(double p[][N], double tmp[][N]) {
     symmetrize(p);
 }
 
-/* unscented.factor: l = chol_lower(scale p), repairing p once if needed. 0, 1 (repaired) or -1. */
+/* unscented.factor: l = chol_lower((n + lambda) p) (Crassidis & Markley 2003), repairing p once if
+ * needed. 0, 1 (repaired) or -1. */
 static int factor(UnscentedState *s, double scale) {
     for (int i = 0; i < N; ++i)
         for (int j = 0; j < N; ++j) s->tmp[i][j] = scale * s->p[i][j];
@@ -116,7 +120,7 @@ static int factor(UnscentedState *s, double scale) {
     return chol_lower(s->tmp, s->l, N) ? 1 : -1;
 }
 
-/* unscented.draw_sigma. */
+/* unscented.draw_sigma: Crassidis & Markley 2003, and paper Eq. 9 for the sigma quaternions. */
 int ukf_draw_sigma(UnscentedState *s, const double q_center[4]) {
     const int rep = factor(s, N + UKF_LAMBDA);
     if (rep < 0) return -1;
@@ -131,7 +135,7 @@ int ukf_draw_sigma(UnscentedState *s, const double q_center[4]) {
     return rep;
 }
 
-/* unscented.to_local_errors. */
+/* unscented.to_local_errors: Crassidis & Markley 2003 (paper Eq. 8). */
 void ukf_to_local_errors(UnscentedState *s) {
     s->chi[0][0] = 0.0;
     s->chi[0][1] = 0.0;
@@ -144,7 +148,7 @@ void ukf_to_local_errors(UnscentedState *s) {
     }
 }
 
-/* unscented.predicted_moments. */
+/* unscented.predicted_moments: Crassidis & Markley 2003 (the process noise added by the caller). */
 void ukf_predicted_moments(UnscentedState *s) {
     for (int j = 0; j < N; ++j) {
         double acc = 0.0;
@@ -160,7 +164,7 @@ void ukf_predicted_moments(UnscentedState *s) {
         }
 }
 
-/* unscented.measurement_update_ws. */
+/* unscented.measurement_update_ws: Crassidis & Markley 2003 (paper Eq. 12, 15). */
 int ukf_measurement_update(UnscentedState *s, int m) {
     double z_bar[6], dz[6], pzz[6][6], pxz[N][6], gain[N][6];
     for (int i = 0; i < m; ++i) {
@@ -240,6 +244,7 @@ void ukf_output_attitude(UnscentedState *s) {
     normalize(s->q_hat, s->q_hat);
 }
 
+/* The process noise Qbar on the diagonal (paper Eq. 19, 22). */
 void ukf_add_diagonal(UnscentedState *s, double d_att, double d_second) {
     for (int i = 0; i < 3; ++i) {
         s->p[i][i] += d_att;
@@ -247,7 +252,8 @@ void ukf_add_diagonal(UnscentedState *s, double d_att, double d_second) {
     }
 }
 
-/* unscented.reset_attitude, and the have-sigma flag the filters clear with it. */
+/* unscented.reset_attitude, and the have-sigma flag the filters clear with it: the 1 Hz reset of the
+ * attitude (paper Eq. 17 and 21 for the block it sets). */
 void ukf_reset_attitude(UnscentedState *s, const double q_adcs[4], double sigma_reset_att_sq) {
     for (int i = 0; i < 4; ++i) {
         s->q_ref[i] = q_adcs[i];
@@ -267,14 +273,15 @@ void ukf_reset_attitude(UnscentedState *s, const double q_adcs[4], double sigma_
     s->have_sigma = 0.0;
 }
 
-/* sqrt(max(trace, 0)) as the Python diagnostics write it (max(a, 0.0) keeps a unless 0.0 > a). */
+/* sqrt(max(trace, 0)) of a block of P (Crassidis & Markley 2003), as the Python diagnostics write
+ * it (max(a, 0.0) keeps a unless 0.0 > a). */
 double ukf_sigma_block(const UnscentedState *s, int block) {
     const int o = 3 * block;
     const double tr = s->p[o][o] + s->p[o + 1][o + 1] + s->p[o + 2][o + 2];
     return sqrt(0.0 > tr ? 0.0 : tr);
 }
 
-/* FilterState._log_repairs: the 1st, 10th, 100th, ... repair, so a persistent problem shows without flooding. */
+/* FilterState._log_repairs, for the repairs of P (Crassidis & Markley 2003): the 1st, 10th, 100th, ... repair, so a persistent problem shows without flooding. */
 int ukf_repair_warning(UnscentedState *s, const char *what, char *msg, unsigned long n) {
     const double count = s->repairs;
     if (!(count > s->log_at)) return 0;

@@ -31,7 +31,8 @@ typedef struct {
     double sigma_v, sigma_u, sigma_magn, sr2; /* rad/s^(1/2), rad/s^(3/2), T, rad^2 */
 } Usque;
 
-/* usque_diagnostics: the ICD's diagnostic outputs in the order the FMU declares them. */
+/* usque_diagnostics: bias_hat, sigma_att, sigma_bias and dp_norm (paper Eq. 24) in the order the FMU
+ * declares them. */
 static void diagnostics(UnscentedState *f) {
     for (int i = 0; i < 3; ++i) f->diag[i] = f->x[3 + i];
     f->diag[3] = ukf_sigma_block(f, 0);
@@ -39,6 +40,7 @@ static void diagnostics(UnscentedState *f) {
     f->diag[5] = f->dp_norm;
 }
 
+/* q_hat, omega_hat (bias-corrected, Eq. 11) and the diagnostics into the FMU's values. */
 static void write_outputs(const Usque *s, double *v) {
     estimator_write_outputs(v, s->f.q_hat, s->f.omega_hat, s->f.diag, VR_bias_hat, N_DIAG);
 }
@@ -71,7 +73,8 @@ static int start(void *state, double *v, char *msg, size_t n) {
     return MODEL_OK;
 }
 
-/* usque_advance: one step from the samples as the LCT delivers them. */
+/* usque_advance: one step (paper Eq. 8-12, 19-20; Crassidis & Markley 2003) from the samples
+ * as the LCT delivers them. */
 static int advance(Usque *s, double h, const double *omega_L, const double *b_magn_L, const double *b_N) {
     UnscentedState *f = &s->f;
     const double sigma_v = s->sigma_v, sigma_u = s->sigma_u;
@@ -120,7 +123,8 @@ static int advance(Usque *s, double h, const double *omega_L, const double *b_ma
     return MODEL_OK;
 }
 
-/* usque_step: the input check, the ADCS-update detection and reset, the step, the outputs. */
+/* usque_step: the input check, the ADCS-update detection and reset (paper Eq. 17 for the block it
+ * sets), the step, the outputs. */
 static int step(void *state, double *v, double h, char *msg, size_t n) {
     Usque *s = state;
     const int rc = estimator_check_inputs(v, h, msg, n);

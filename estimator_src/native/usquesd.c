@@ -60,13 +60,14 @@ static void rk4_rate(const double w[3], const double in[3], const double m[3], d
     }
 }
 
-/* usquesd_diagnostics. */
+/* usquesd_diagnostics: sigma_att, sigma_omega, dp_norm (paper Eq. 24). */
 static void diagnostics(UnscentedState *f) {
     f->diag[0] = ukf_sigma_block(f, 0);
     f->diag[1] = ukf_sigma_block(f, 1);
     f->diag[2] = f->dp_norm;
 }
 
+/* q_hat, omega_hat (the predicted rate of Eq. 14) and the diagnostics into the FMU's values. */
 static void write_outputs(const Usquesd *s, double *v) {
     estimator_write_outputs(v, s->f.q_hat, s->f.omega_hat, s->f.diag, VR_sigma_att, N_DIAG);
 }
@@ -111,7 +112,7 @@ static int start(void *state, double *v, char *msg, size_t n) {
     return MODEL_OK;
 }
 
-/* usquesd_on_update: the attitude reset, and with reset_rate the rate's. */
+/* usquesd_on_update: the attitude reset, and with reset_rate the rate's (the blocks of paper Eq. 21). */
 static void on_update(Usquesd *s, const double *q_adcs, const double *omega_adcs) {
     UnscentedState *f = &s->f;
     ukf_reset_attitude(f, q_adcs, s->sr2);
@@ -180,7 +181,8 @@ static int advance(Usquesd *s, double h, const double *omega_gyro_L, const doubl
     return MODEL_OK;
 }
 
-/* usquesd_step: the input check, the ADCS-update detection and reset, the step, the outputs. */
+/* usquesd_step: the input check, the ADCS-update detection and reset (paper Eq. 21 for the blocks it
+ * sets), the step (Eq. 13-15, 22-23), the outputs. */
 static int step(void *state, double *v, double h, char *msg, size_t n) {
     Usquesd *s = state;
     const int rc = estimator_check_inputs(v, h, msg, n);

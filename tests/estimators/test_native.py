@@ -327,23 +327,29 @@ def test_fmi2reset_gives_a_new_instances_outputs_and_trajectory(built, tmp_path)
 
 
 def test_every_c_function_cites_its_equation_or_source():
-    """Each function definition in estimator_src/native/*.c is preceded by a comment (the equation,
-    the paper's or Crassidis & Markley's, or the Python function it mirrors), except the FMI API."""
+    """The comment above each function of estimator_src/native/*.c cites the paper's equation ("Eq. N") or
+    table, Crassidis & Markley 2003, or (the plumbing) FMI 2.0; the fmi2* functions are the FMI 2.0 API."""
     import re
 
-    missing = []
+    cite = re.compile(r"Eq\. ?\d|Table \d|Crassidis & Markley 2003|FMI 2\.0")
+    missing, n = [], 0
     for path in sorted(native.SRC_DIR.glob("*.c")):
         lines = path.read_text().splitlines()
         for i, line in enumerate(lines):
             m = re.match(r"^(?:static )?(?:inline )?(?:const )?[a-zA-Z_][\w \*]*?\b(\w+)\(.*\)\s*\{?$", line)
             if not m or line.startswith((" ", "#", "/", "}")) or m.group(1).startswith("fmi2"):
                 continue
-            prev = lines[i - 1].strip() if i else ""
-            if not (prev.endswith("*/") or prev.startswith("/*")):
+            n += 1
+            j, block = i - 1, []
+            while j >= 0 and lines[j].strip().startswith(("/*", "*")):
+                block.insert(0, lines[j])
+                if lines[j].strip().startswith("/*"):
+                    break
+                j -= 1
+            if not cite.search(" ".join(block)):
                 missing.append(f"{path.name}:{i + 1} {m.group(1)}")
-    allowed = {"log_msg", "state_name", "allowed", "check_array", "check_vr", "set_start_values", "unsupported",
-               "symmetrize", "write_outputs", "diagnostics", "step", "start", "ukf_add_diagonal", "outputs_finite"}
-    assert [m for m in missing if m.split()[-1] not in allowed] == []
+    assert n > 50
+    assert missing == []
 
 
 def test_no_shared_mutable_state_and_no_allocation_after_instantiation():
