@@ -28,7 +28,7 @@ def _run_build(args) -> int:
 
 def _configure_check(p):
     p.add_argument("paths", nargs="*", type=Path,
-                   help="FMU files to check (default: every .fmu in fmus/, built first if needed)")
+                   help="FMU files to check (default: every .fmu in fmus/ and fmus/native/, built first if needed)")
     p.add_argument("--timeout", type=float, default=300.0, help="seconds allowed per FMU (default 300)")
 
 
@@ -39,7 +39,7 @@ def _run_check(args) -> int:
     paths = args.paths
     if not paths:
         build_all(echo=lambda *_: None)
-        paths = sorted(FMU_DIR.glob("*.fmu"))
+        paths = sorted(FMU_DIR.glob("*.fmu")) + sorted((FMU_DIR / "native").glob("*.fmu"))
     missing = [p for p in paths if not p.is_file()]
     if missing:
         print(f"error: no such FMU file: {', '.join(map(str, missing))}", file=sys.stderr)
