@@ -12,12 +12,13 @@ writes ``benchmarks/results/bench_native.json``.
    per step changed by 3x from one minute to the next, CPU time much less); the wall time is
    written too. Target: native USQUE at most 1/4 of Python's.
 2. The full default study, ``lctsim study`` and ``lctsim study --native``, one after the other in
-   this run (``--no-build``), with the wall time of each, the CPU time of its processes, and the
-   ratios (target: at least 2x).
+   this run (``--no-build``), with the wall time of each and the ratio (target: at least 2x).
 3. Where each study's time goes, from its own timing files: per regime run, the co-simulation
    loop split into the plant's FMI calls, the estimators' FMI calls and the master's own loop;
    and what lies outside the loops (processes, loading and initialising the FMUs, writing the
-   recordings, metrics, figures, the report) as the study's wall time minus the longer loop. The per-component figures of both studies (doStep +
+   recordings, metrics, figures, the report) as the study's wall time minus the longer loop, with
+   two of its parts measured apart: loading and initialising one regime's FMUs (a one-step run in a
+   fresh process, less its loop) and writing one regime's result files again. The per-component figures of both studies (doStep +
    get/set per step inside the co-simulation) are printed beside each other.
 
 Usage: ``python benchmarks/bench_native.py [--steps 20000] [--no-study]``.
@@ -154,21 +155,28 @@ def _in_fresh_process(fn, *args):
         return pool.submit(fn, *args).result()
 
 
-def run_study(out: Path, native: bool) -> tuple[float, float]:
-    """Wall time and CPU time (of the study's processes) of one ``lctsim study``."""
-    import resource
-
+def run_study(out: Path, native: bool) -> float:
+    """Wall time of one ``lctsim study``."""
     cmd = [sys.executable, "-m", "orchestrator.cli", "study", "--no-build", "--out", str(out)]
-    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(cmd + (["--native"] if native else []), cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
                    stderr=subprocess.DEVNULL)
-    wall = time.perf_counter() - t0
-    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, (ru.ru_utime - ru0.ru_utime) + (ru.ru_stime - ru0.ru_stime)
+    return time.perf_counter() - t0
 
 
-def where_time_goes(out: Path, study_wall_s: float) -> dict:
+def load_init_s(ssp: str) -> float:
+    """Seconds to load and initialise the study system's FMUs (a run of one step, less its loop)."""
+    from orchestrator import study
+    from orchestrator.master import RunConfig, run
+
+    (t,) = study.plan(Path(ssp).parent, 0.005, regimes=("dynamic",), consistent_table=False)
+    t0 = time.perf_counter()
+    rec = run(RunConfig(ssp, scenario=t.scenario, stop_time_s=t.stop_time_s, components=t.components,
+                        overrides=t.overrides))
+    return time.perf_counter() - t0 - rec.timing["wall_s"]
+
+
+def where_time_goes(out: Path, study_wall_s: float, ssp: str) -> dict:
     """The study's time by part, from the files it wrote (see the module docstring)."""
     runs = {}
     for regime in ("dynamic", "nominal"):
@@ -187,7 +195,8 @@ def where_time_goes(out: Path, study_wall_s: float) -> dict:
     longest = max(r["cosim_loop_s"] for r in runs.values())
     return {"runs": runs, "study_wall_s": round(study_wall_s, 1),
             "outside_the_loops_s": round(study_wall_s - longest, 1),
-            "recording_files_one_regime_s": round(recording_write_s(out, "dynamic"), 1)}
+            "recording_files_one_regime_s": round(recording_write_s(out, "dynamic"), 1),
+            "fmu_load_init_one_regime_s": round(_in_fresh_process(load_init_s, ssp), 1)}
 
 
 def recording_write_s(out: Path, regime: str) -> float:
@@ -252,17 +261,16 @@ def main(argv=None) -> int:
     if not args.no_study:
         base = ROOT / "benchmarks" / "results"
         out_py, out_nat = base / "study_python", base / "study_native"
-        wall_py, cpu_py = run_study(out_py, native=False)
-        wall_nat, cpu_nat = run_study(out_nat, native=True)
+        wall_py = run_study(out_py, native=False)
+        wall_nat = run_study(out_nat, native=True)
+        ssp = FMU_DIR / "study_dynamic.ssp"
         result["study"] = {"python_wall_s": round(wall_py, 1), "native_wall_s": round(wall_nat, 1),
                            "speedup": round(wall_py / wall_nat, 2),
-                           "python_cpu_s": round(cpu_py, 1), "native_cpu_s": round(cpu_nat, 1),
-                           "cpu_ratio": round(cpu_py / cpu_nat, 2),
-                           "python": where_time_goes(out_py, wall_py), "native": where_time_goes(out_nat, wall_nat),
+                           "python": where_time_goes(out_py, wall_py, str(ssp)),
+                           "native": where_time_goes(out_nat, wall_nat, str(native.native_ssp(ssp))),
                            "per_component_us": {"python": per_component(out_py), "native": per_component(out_nat)}}
         print(f"full default study: Python FMUs {wall_py:.1f} s, native FMUs {wall_nat:.1f} s: "
-              f"{wall_py / wall_nat:.2f}x faster (target >= 2x); CPU time of its processes {cpu_py:.1f} s and "
-              f"{cpu_nat:.1f} s: {cpu_py / cpu_nat:.2f}x")
+              f"{wall_py / wall_nat:.2f}x faster (target >= 2x)")
         for kind in ("python", "native"):
             w = result["study"][kind]
             print(f"  {kind} study ({w['study_wall_s']} s), where the time goes: the two regimes run side by side;")
@@ -271,8 +279,9 @@ def main(argv=None) -> int:
                       f" + {r['estimator_instances']} estimator instances' FMI calls {r['estimator_fmi_calls_s']} s"
                       f" + the master's own loop {r['master_own_loop_s']} s")
             print(f"    outside the loops (processes, FMU loading and initialisation, writing the recordings, "
-                  f"metrics, figures, report): {w['outside_the_loops_s']} s, of which writing one regime's result "
-                  f"files takes at most {w['recording_files_one_regime_s']} s")
+                  f"metrics, figures, report): {w['outside_the_loops_s']} s, of which loading and initialising one "
+                  f"regime's FMUs takes {w['fmu_load_init_one_regime_s']} s and writing its result files at most "
+                  f"{w['recording_files_one_regime_s']} s")
         pc = result["study"]["per_component_us"]
         print("  per step inside the co-simulation, doStep + get/set (dynamic regime): " + ", ".join(
             f"{k} {pc['python']['dynamic'][k]:.1f} -> {v:.1f} µs" for k, v in pc["native"]["dynamic"].items()))

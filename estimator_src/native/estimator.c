@@ -34,6 +34,14 @@ void estimator_base_start(EstimatorBase *b, const double *v) {
     b->cnt.started = b->cnt.last_count = b->cnt.n_updates = 0.0;
 }
 
+/* EstimatorCore.__init__: q_hat = q0 (the initial attitude of paper Table 2), omega_hat = 0. */
+void simple_start(SimpleEstimator *s, double *v) {
+    estimator_base_start(&s->base, v);
+    for (int i = 0; i < 4; ++i) s->q_hat[i] = s->base.q0[i];
+    for (int i = 0; i < 3; ++i) s->omega_hat[i] = 0.0;
+    estimator_write_outputs(v, s->q_hat, s->omega_hat, NULL, 0, 0);
+}
+
 /* The checks of VectorSlave.do_step (lct_common/fmu_adapter.py), in its order and with its words: the
  * FMI 2.0 communication step size, the inputs, the unit norm of q_adcs (a quaternion of paper Eq. 6-9). */
 int estimator_check_inputs(const double *v, double h, char *msg, size_t n) {

@@ -26,12 +26,22 @@ typedef struct {
     UpdateCounter cnt;
 } EstimatorBase;
 
+/* The state of the simple cores (estimator_src.base.SimpleState): the base and the estimate. */
+typedef struct {
+    EstimatorBase base;
+    double q_hat[4], omega_hat[3];
+} SimpleEstimator;
+
 /* True when the core must take the ADCS update now: the first step with count > 0, or a changed
  * count, and reset (estimator_src.base.update_taken). */
 int update_taken(UpdateCounter *cnt, int reset, double count);
 
 /* reset and q0 from the parameters (q0 normalised as EstimatorCore does). */
 void estimator_base_start(EstimatorBase *b, const double *v);
+
+/* EstimatorCore.__init__ of a simple core: the base from the parameters, q_hat = q0, omega_hat = 0, and
+ * the outputs written. */
+void simple_start(SimpleEstimator *s, double *v);
 
 /* The per-step input check, in one place: the step size positive and finite, every Real input
  * finite, q_adcs of unit norm within QUAT_NORM_TOL. 0 if all is well, else MODEL_REFUSED with the

@@ -20,8 +20,7 @@
 enum { LINEAR = 0, GEODESIC = 1 };
 
 typedef struct {
-    EstimatorBase base;
-    double q_hat[4], omega_hat[3];
+    SimpleEstimator e; /* first: base, q_hat, omega_hat */
     double q_k[4], q_km1[4];
     double have_km1, interval, elapsed; /* flag; t_k - t_{k-1}, s; t - t_k, s */
     double phi[3];                      /* rotation vector from q_{k-1} to q_k, rad */
@@ -32,20 +31,17 @@ typedef struct {
 /* Extrapolation.__init__ (the method checked as there): q_hat = q0 (paper Table 2). */
 static int start(void *state, double *v, char *msg, size_t n) {
     Extrapolation *s = state;
-    estimator_base_start(&s->base, v);
-    for (int i = 0; i < 4; ++i) s->q_hat[i] = s->base.q0[i];
-    for (int i = 0; i < 3; ++i) s->omega_hat[i] = 0.0;
+    simple_start(&s->e, v);
     const int method = (int)v[VR_method];
     if (method != LINEAR && method != GEODESIC) {
         snprintf(msg, n, "initialisation failed: method must be 0 (linear) or 1 (geodesic), got %d", method);
         return MODEL_FAILED;
     }
     s->method = method;
-    for (int i = 0; i < 4; ++i) s->q_k[i] = s->q_hat[i];
+    for (int i = 0; i < 4; ++i) s->q_k[i] = s->e.q_hat[i];
     for (int i = 0; i < 4; ++i) s->q_km1[i] = 0.0;
     s->have_km1 = s->interval = s->elapsed = s->n_used = 0.0;
     for (int i = 0; i < 3; ++i) s->phi[i] = 0.0;
-    estimator_write_outputs(v, s->q_hat, s->omega_hat, NULL, 0, 0);
     return MODEL_OK;
 }
 
@@ -67,12 +63,12 @@ static void on_update(Extrapolation *s, const double *q_adcs, const double *omeg
     s->n_used += 1.0;
     for (int i = 0; i < 4; ++i) {
         s->q_k[i] = q_adcs[i];
-        s->q_hat[i] = q_adcs[i];
+        s->e.q_hat[i] = q_adcs[i];
     }
     s->elapsed = 0.0;
     const double interval = s->interval;
     for (int i = 0; i < 3; ++i)
-        s->omega_hat[i] = (s->have_km1 != 0.0 && interval > 0.0) ? s->phi[i] / interval : omega_adcs[i];
+        s->e.omega_hat[i] = (s->have_km1 != 0.0 && interval > 0.0) ? s->phi[i] / interval : omega_adcs[i];
 }
 
 /* extrapolation_advance: q_hat at t + h by the method (the paper's linear extrapolation, or the
@@ -90,12 +86,12 @@ static int advance(Extrapolation *s, double h, char *msg, size_t n) {
             snprintf(msg, n, "ValueError in step: quaternion with zero or non-finite norm");
             return MODEL_FAILED;
         }
-        for (int i = 0; i < 4; ++i) s->q_hat[i] = q[i] / nq;
+        for (int i = 0; i < 4; ++i) s->e.q_hat[i] = q[i] / nq;
     } else {
         const double phi[3] = {sc * s->phi[0], sc * s->phi[1], sc * s->phi[2]};
         double r[4];
         rotvec_quat(phi, r);
-        quat_mult(r, s->q_k, s->q_hat);
+        quat_mult(r, s->q_k, s->e.q_hat);
     }
     return MODEL_OK;
 }
@@ -107,10 +103,10 @@ static int step(void *state, double *v, double h, char *msg, size_t n) {
     Extrapolation *s = state;
     int rc = estimator_check_inputs(v, h, msg, n);
     if (rc != MODEL_OK) return rc;
-    if (update_taken(&s->base.cnt, s->base.reset, v[VR_adcs_count])) on_update(s, v + VR_q_adcs, v + VR_omega_adcs);
+    if (update_taken(&s->e.base.cnt, s->e.base.reset, v[VR_adcs_count])) on_update(s, v + VR_q_adcs, v + VR_omega_adcs);
     rc = advance(s, h, msg, n);
     if (rc != MODEL_OK) return rc;
-    estimator_write_outputs(v, s->q_hat, s->omega_hat, NULL, 0, 0);
+    estimator_write_outputs(v, s->e.q_hat, s->e.omega_hat, NULL, 0, 0);
     return MODEL_OK;
 }
 

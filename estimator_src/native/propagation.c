@@ -10,20 +10,13 @@
 #include "model.h"
 #include "variables.h"
 
-typedef struct {
-    EstimatorBase base;
-    double q_hat[4], omega_hat[3];
-} Propagation;
+typedef SimpleEstimator Propagation;
 
 /* EstimatorCore.__init__: q_hat = q0 (the initial attitude of paper Table 2), omega_hat = 0. */
 static int start(void *state, double *v, char *msg, size_t n) {
-    Propagation *s = state;
     (void)msg;
     (void)n;
-    estimator_base_start(&s->base, v);
-    for (int i = 0; i < 4; ++i) s->q_hat[i] = s->base.q0[i];
-    for (int i = 0; i < 3; ++i) s->omega_hat[i] = 0.0;
-    estimator_write_outputs(v, s->q_hat, s->omega_hat, NULL, 0, 0);
+    simple_start(state, v);
     return MODEL_OK;
 }
 

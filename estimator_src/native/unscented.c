@@ -10,6 +10,21 @@
 #define N UKF_N
 #define NS UKF_N_SIGMA
 
+/* Paper Eq. 17 (USQUE) and 21 (USQUESD), as Usque.__init__ and Usquesd.__init__ write them. */
+void ukf_start(UnscentedState *s, const double q0[4], double second0, double sigma_dp0, double sigma_second0) {
+    *s = (UnscentedState){0};
+    for (int i = 0; i < 4; ++i) {
+        s->q_hat[i] = q0[i];
+        s->q_ref[i] = q0[i];
+    }
+    const double p_att = pow(sigma_dp0, 2.0), p_second = pow(sigma_second0, 2.0);
+    for (int i = 0; i < 3; ++i) {
+        s->x[3 + i] = second0;
+        s->p[i][i] = p_att;
+        s->p[3 + i][3 + i] = p_second;
+    }
+}
+
 /* Crassidis & Markley 2003: W0 = lambda / (n + lambda), Wi = 1 / (2 (n + lambda)). */
 double ukf_weight(int k) { return k == 0 ? UKF_LAMBDA / (N + UKF_LAMBDA) : 0.5 / (N + UKF_LAMBDA); }
 

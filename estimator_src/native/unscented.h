@@ -33,6 +33,9 @@ typedef struct {
     double diag[6];                   /* the diagnostics in the order the FMU declares them */
 } UnscentedState;
 
+/* The initial state of both filters (paper Eq. 17, 21): everything zero, then q_ref = q_hat = q0,
+ * x0 = [0; second0 on each axis], P0 = blkdiag(sigma_dp0^2 I, sigma_second0^2 I). */
+void ukf_start(UnscentedState *s, const double q0[4], double second0, double sigma_dp0, double sigma_second0);
 /* The sigma-point weights W_k. */
 double ukf_weight(int k);
 /* Sigma points of (x, p) about q_center: chi_0 = x, chi_i, chi_{i+n} = x +- col_i(chol_lower((n + lambda) p)),

@@ -52,8 +52,6 @@ static int start(void *state, double *v, char *msg, size_t n) {
     UnscentedState *f = &s->f;
     int t, r;
     estimator_base_start(&s->base, v);
-    *f = (UnscentedState){0};
-    for (int i = 0; i < 4; ++i) f->q_hat[i] = s->base.q0[i];
     if (!preset_index(v[VR_tuning], v[VR_regime], &t, &r, msg, n)) return MODEL_FAILED;
     UsqueTuning tun = USQUE_PRESETS[t][r];
     USQUE_TUNING_FIELDS(tun, v, APPLY_OVERRIDE)
@@ -61,13 +59,7 @@ static int start(void *state, double *v, char *msg, size_t n) {
     s->sigma_u = tun.sigma_u;
     s->sigma_magn = tun.sigma_magn;
     s->sr2 = pow(tun.sigma_reset_att, 2.0);
-    for (int i = 0; i < 4; ++i) f->q_ref[i] = s->base.q0[i];
-    for (int i = 0; i < 3; ++i) f->x[3 + i] = tun.beta0;
-    const double p_att = pow(tun.sigma_dp0, 2.0), p_bias = pow(tun.sigma_beta0, 2.0);
-    for (int i = 0; i < 3; ++i) {
-        f->p[i][i] = p_att;
-        f->p[3 + i][3 + i] = p_bias;
-    }
+    ukf_start(f, s->base.q0, tun.beta0, tun.sigma_dp0, tun.sigma_beta0);
     diagnostics(f);
     write_outputs(s, v);
     return MODEL_OK;

@@ -79,8 +79,6 @@ static int start(void *state, double *v, char *msg, size_t n) {
     UnscentedState *f = &s->f;
     int t, r;
     estimator_base_start(&s->base, v);
-    *f = (UnscentedState){0};
-    for (int i = 0; i < 4; ++i) f->q_hat[i] = s->base.q0[i];
     if (!preset_index(v[VR_tuning], v[VR_regime], &t, &r, msg, n)) return MODEL_FAILED;
     UsquesdTuning tun = USQUESD_PRESETS[t][r];
     USQUESD_TUNING_FIELDS(tun, v, APPLY_OVERRIDE)
@@ -99,14 +97,8 @@ static int start(void *state, double *v, char *msg, size_t n) {
     for (int i = 0; i < 3; ++i) s->inertia[i] = in[i];
     s->reset_rate = v[VR_reset_rate] != 0.0;
     s->hold_rate = v[VR_hold_rate] != 0.0;
-    for (int i = 0; i < 4; ++i) f->q_ref[i] = s->base.q0[i];
-    for (int i = 0; i < 3; ++i) f->x[3 + i] = tun.omega0;
-    const double p_att = pow(tun.sigma_dp0, 2.0), p_rate = pow(tun.sigma_omega0, 2.0);
-    for (int i = 0; i < 3; ++i) {
-        f->p[i][i] = p_att;
-        f->p[3 + i][3 + i] = p_rate;
-        f->omega_hat[i] = f->x[3 + i];
-    }
+    ukf_start(f, s->base.q0, tun.omega0, tun.sigma_dp0, tun.sigma_omega0);
+    for (int i = 0; i < 3; ++i) f->omega_hat[i] = f->x[3 + i];
     diagnostics(f);
     write_outputs(s, v);
     return MODEL_OK;
