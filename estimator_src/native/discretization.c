@@ -9,14 +9,6 @@
 
 typedef SimpleEstimator Discretization;
 
-/* EstimatorCore.__init__: q_hat = q0 (the initial attitude of paper Table 2), omega_hat = 0. */
-static int start(void *state, double *v, char *msg, size_t n) {
-    (void)msg;
-    (void)n;
-    simple_start(state, v);
-    return MODEL_OK;
-}
-
 /* The zero-order hold of the ADCS telemetry at an update (discretization_step), the reference of
  * paper Eq. 27. */
 static int step(void *state, double *v, double h, char *msg, size_t n) {
@@ -31,4 +23,4 @@ static int step(void *state, double *v, double h, char *msg, size_t n) {
     return MODEL_OK;
 }
 
-const ModelInterface MODEL_INTERFACE = {sizeof(Discretization), start, step};
+const ModelInterface MODEL_INTERFACE = {sizeof(Discretization), simple_start, step};

@@ -35,11 +35,15 @@ void estimator_base_start(EstimatorBase *b, const double *v) {
 }
 
 /* EstimatorCore.__init__: q_hat = q0 (the initial attitude of paper Table 2), omega_hat = 0. */
-void simple_start(SimpleEstimator *s, double *v) {
+int simple_start(void *state, double *v, char *msg, size_t n) {
+    SimpleEstimator *s = state;
+    (void)msg;
+    (void)n;
     estimator_base_start(&s->base, v);
     for (int i = 0; i < 4; ++i) s->q_hat[i] = s->base.q0[i];
     for (int i = 0; i < 3; ++i) s->omega_hat[i] = 0.0;
     estimator_write_outputs(v, s->q_hat, s->omega_hat, NULL, 0, 0);
+    return MODEL_OK;
 }
 
 /* The checks of VectorSlave.do_step (lct_common/fmu_adapter.py), in its order and with its words: the

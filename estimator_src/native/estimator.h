@@ -39,9 +39,9 @@ int update_taken(UpdateCounter *cnt, int reset, double count);
 /* reset and q0 from the parameters (q0 normalised as EstimatorCore does). */
 void estimator_base_start(EstimatorBase *b, const double *v);
 
-/* EstimatorCore.__init__ of a simple core: the base from the parameters, q_hat = q0, omega_hat = 0, and
- * the outputs written. */
-void simple_start(SimpleEstimator *s, double *v);
+/* EstimatorCore.__init__ of a simple core (a SimpleEstimator in `state`): the base from the parameters,
+ * q_hat = q0, omega_hat = 0, and the outputs written; MODEL_OK (the start of MODEL_INTERFACE). */
+int simple_start(void *state, double *v, char *msg, size_t n);
 
 /* The per-step input check, in one place: the step size positive and finite, every Real input
  * finite, q_adcs of unit norm within QUAT_NORM_TOL. 0 if all is well, else MODEL_REFUSED with the

@@ -31,7 +31,7 @@ typedef struct {
 /* Extrapolation.__init__ (the method checked as there): q_hat = q0 (paper Table 2). */
 static int start(void *state, double *v, char *msg, size_t n) {
     Extrapolation *s = state;
-    simple_start(&s->e, v);
+    simple_start(&s->e, v, msg, n);
     const int method = (int)v[VR_method];
     if (method != LINEAR && method != GEODESIC) {
         snprintf(msg, n, "initialisation failed: method must be 0 (linear) or 1 (geodesic), got %d", method);

@@ -12,14 +12,6 @@
 
 typedef SimpleEstimator Propagation;
 
-/* EstimatorCore.__init__: q_hat = q0 (the initial attitude of paper Table 2), omega_hat = 0. */
-static int start(void *state, double *v, char *msg, size_t n) {
-    (void)msg;
-    (void)n;
-    simple_start(state, v);
-    return MODEL_OK;
-}
-
 /* propagation_step: the update, then omega_B = R_B<-LCT omega_gyro (Eq. 1) and the exact step of
  * Eq. 6-7 for the held rate (Crassidis & Markley 2003, Eq. 29-30). */
 static int step(void *state, double *v, double h, char *msg, size_t n) {
@@ -37,4 +29,4 @@ static int step(void *state, double *v, double h, char *msg, size_t n) {
     return MODEL_OK;
 }
 
-const ModelInterface MODEL_INTERFACE = {sizeof(Propagation), start, step};
+const ModelInterface MODEL_INTERFACE = {sizeof(Propagation), simple_start, step};
