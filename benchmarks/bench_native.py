@@ -18,7 +18,8 @@ writes ``benchmarks/results/bench_native.json``.
    and what lies outside the loops (processes, loading and initialising the FMUs, writing the
    recordings, metrics, figures, the report) as the study's wall time minus the longer loop, with
    two of its parts measured apart: loading and initialising one regime's FMUs (a one-step run in a
-   fresh process, less its loop) and writing one regime's result files again. The per-component figures of both studies (doStep +
+   fresh process, less its loop) and writing one regime's result files again. The per-component
+   figures of both studies (doStep +
    get/set per step inside the co-simulation) are printed beside each other.
 
 Usage: ``python benchmarks/bench_native.py [--steps 20000] [--no-study]``.
@@ -51,7 +52,7 @@ def _inputs(md):
     count_vr = next(v.valueReference for v in md.modelVariables if v.name == "adcs_count")
     rng = np.random.default_rng(0)
     rows = []
-    for k in range(200):
+    for _ in range(200):
         row = []
         for v in real_in:
             base, _, idx = v.name.partition("[")
@@ -226,6 +227,10 @@ def per_component(out: Path) -> dict:
     return res
 
 
+def _rounded(d: dict) -> dict:
+    return {k: round(v, 3) if isinstance(v, float) else v for k, v in d.items()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000, help="timed steps per FMU (default 20000)")
@@ -249,8 +254,7 @@ def main(argv=None) -> int:
         py = _in_fresh_process(step_cost, str(FMU_DIR / f"{ident}.fmu"), args.steps)
         nat = _in_fresh_process(step_cost, str(native.fmu_path(ident)), args.steps)
         r_api, r_raw = nat["fmpy_api_us"] / py["fmpy_api_us"], nat["raw_us"] / py["raw_us"]
-        result["per_step_us"][ident] = {"python": {k: round(v, 3) if isinstance(v, float) else v for k, v in py.items()},
-                                        "native": {k: round(v, 3) if isinstance(v, float) else v for k, v in nat.items()},
+        result["per_step_us"][ident] = {"python": _rounded(py), "native": _rounded(nat),
                                         "ratio_fmpy_api": round(r_api, 3), "ratio_raw": round(r_raw, 3)}
         print(f"  {ident:<24} {py['fmpy_api_us']:14.2f} µs {nat['fmpy_api_us']:5.2f} µs {r_api:6.3f}   "
               f"{py['raw_us']:18.2f} µs {nat['raw_us']:5.2f} µs {r_raw:6.3f}")
@@ -275,7 +279,8 @@ def main(argv=None) -> int:
             w = result["study"][kind]
             print(f"  {kind} study ({w['study_wall_s']} s), where the time goes: the two regimes run side by side;")
             for name, r in w["runs"].items():
-                print(f"    {name}: co-simulation loop {r['cosim_loop_s']} s = plant FMI calls {r['plant_fmi_calls_s']} s"
+                print(f"    {name}: co-simulation loop {r['cosim_loop_s']} s = plant FMI calls "
+                      f"{r['plant_fmi_calls_s']} s"
                       f" + {r['estimator_instances']} estimator instances' FMI calls {r['estimator_fmi_calls_s']} s"
                       f" + the master's own loop {r['master_own_loop_s']} s")
             print(f"    outside the loops (processes, FMU loading and initialisation, writing the recordings, "

@@ -246,7 +246,8 @@ def test_bad_arguments_and_wrong_state_calls_return_fmi2error_naming_the_call(us
     assert r.call("fmi2GetFMUstate", ctypes.byref(state)) == ERROR and "fmi2GetFMUstate" in r.errors()
     assert r.call("fmi2EnterInitializationMode") == ERROR and "fmi2EnterInitializationMode" in r.errors()
     assert r.call("fmi2CancelStep") == ERROR
-    assert r.dll.fmi2Instantiate(b"x", 0, r.md.guid.encode(), b"", ctypes.byref(r._cb), 0, 1) is None  # 0: fmi2ModelExchange
+    model_exchange = 0
+    assert r.dll.fmi2Instantiate(b"x", model_exchange, r.md.guid.encode(), b"", ctypes.byref(r._cb), 0, 1) is None
     assert any("fmuType" in m for _, m in r.log)
 
 
@@ -359,8 +360,8 @@ def test_no_shared_mutable_state_and_no_allocation_after_instantiation():
 
     for path in sorted(native.SRC_DIR.glob("*.[ch]")):
         text = path.read_text()
-        for m in re.finditer(r"^(static\s+)?(?!const)(?!typedef)(?!extern)[a-zA-Z_][\w\s\*]*\s\w+(\[[^\]]*\])*\s*(=[^;]*)?;$",
-                             text, re.M):
+        file_scope = r"^(static\s+)?(?!const)(?!typedef)(?!extern)[a-zA-Z_][\w\s\*]*\s\w+(\[[^\]]*\])*\s*(=[^;]*)?;$"
+        for m in re.finditer(file_scope, text, re.M):
             pytest.fail(f"{path.name}: file-scope variable {m.group(0)!r}")
         for m in re.finditer(r"^\s+static\s+(?!const)[^(]*;", text, re.M):
             pytest.fail(f"{path.name}: mutable static {m.group(0).strip()!r}")
