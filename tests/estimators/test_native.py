@@ -371,3 +371,39 @@ def test_no_shared_mutable_state_and_no_allocation_after_instantiation():
         else:
             assert allocs == [], path.name
     assert shutil.which("cc")
+
+
+TWIN_CASES = [
+    ("EstimatorDiscretization", {}),
+    ("EstimatorExtrapolation", {"method": 0}),
+    ("EstimatorExtrapolation", {"method": 1}),
+    ("EstimatorPropagation", {"reset": False, "q0[1]": 0.2, "q0[4]": 0.9}),
+    ("EstimatorUsque", {"tuning": 0, "regime": 1, "sigma_v": 1e-4, "beta0": 2e-4}),
+    ("EstimatorUsque", {"reset": False, "q0[3]": 0.5, "q0[4]": 0.5, "sigma_dp0": 0.3}),
+    ("EstimatorUsquesd", {"hold_rate": True, "reset_rate": True, "sigma_reset_omega": 1e-3, "inertia[2]": 0.05}),
+    ("EstimatorUsquesd", {"tuning": 0, "regime": 1, "sigma_Q_omega": 1e-6, "omega0": 0.05}),
+]
+
+
+@pytest.mark.parametrize(("model", "params"), TWIN_CASES, ids=lambda x: x if isinstance(x, str) else
+                         ",".join(f"{k}={v}" for k, v in x.items()) or "defaults")
+def test_the_native_fmu_equals_its_twin_with_parameters_the_study_does_not_use(built, model, params):
+    """Options and overrides outside the study system (geodesic extrapolation, held rate, rate reset,
+    other presets and overrides), on the inputs of ``lctsim check`` (a constant-rate rotation, an ADCS
+    update per second): every output bit for bit the Python twin's, from the start values on."""
+    from orchestrator.fmu_check import _Harness
+
+    rows = []
+    for path in built[model]:
+        hx = _Harness(path)
+        inst = hx.new()
+        try:
+            inst.init(params, hx.vars)
+            first = inst.fmu.getReal(hx.real_out)
+            rows.append([first, *hx.drive(inst, 600, seed=7)])
+        finally:
+            inst.free()
+    py, nat = (np.array(r) for r in rows)
+    assert py.shape == nat.shape == (601, len(hx.real_out))
+    assert np.array_equal(py, nat), f"largest difference {np.max(np.abs(py - nat)):.3g}"
+    assert np.ptp(py[:, 0]) > 0.0  # the estimate moves
