@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_plant.py
 	$(BIN)/python benchmarks/bench_estimators.py
 	$(BIN)/python benchmarks/bench_cosim.py
+	$(BIN)/python benchmarks/bench_native.py
 
 clean:
 	rm -rf fmus/*.fmu fmus/*.ssp fmus/.build-state.json results
