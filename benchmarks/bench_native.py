@@ -11,8 +11,9 @@ writes ``benchmarks/results/bench_native.json``.
    The figures are CPU time of the process per step (this project's machine is shared: wall time
    per step changed by 3x from one minute to the next, CPU time much less); the wall time is
    written too. Target: native USQUE at most 1/4 of Python's.
-2. The full default study, ``lctsim study`` and ``lctsim study --native``, one after the other in
-   this run (``--no-build``), with the wall time of each and the ratio (target: at least 2x).
+2. The full default study, ``lctsim study`` and ``lctsim study --native`` (``--no-build``), run
+   ``--repeat`` times each in this run, alternating; the fastest of each and their ratio (target: at
+   least 2x). The breakdown below reads the last run of each.
 3. Where each study's time goes, from its own timing files: per regime run, the co-simulation
    loop split into the plant's FMI calls, the estimators' FMI calls and the master's own loop;
    and what lies outside the loops (processes, loading and initialising the FMUs, writing the
@@ -22,7 +23,7 @@ writes ``benchmarks/results/bench_native.json``.
    figures of both studies (doStep +
    get/set per step inside the co-simulation) are printed beside each other.
 
-Usage: ``python benchmarks/bench_native.py [--steps 20000] [--no-study]``.
+Usage: ``python benchmarks/bench_native.py [--steps 20000] [--repeat 2] [--no-study]``.
 """
 
 from __future__ import annotations
@@ -235,6 +236,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000, help="timed steps per FMU (default 20000)")
     ap.add_argument("--no-study", action="store_true", help="skip the two full studies")
+    ap.add_argument("--repeat", type=int, default=2,
+                    help="runs of each study, alternating Python and native; the fastest of each counts (default 2)")
     args = ap.parse_args(argv)
 
     from orchestrator import native, ssp_pack
@@ -243,7 +246,7 @@ def main(argv=None) -> int:
     build_all(echo=lambda *_: None)
     ssp_pack.pack_all(FMU_DIR, echo=lambda *_: None)
     result = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                          "platform": platform.platform()},
+                          "platform": platform.platform(), "load_average_at_start": os.getloadavg()},
               "steps": args.steps, "per_step_us": {},
               "targets": {"usque_native_over_python_max": 0.25, "study_speedup_min": 2.0}}
     print(f"per-step cost (set inputs + doStep + get outputs), CPU time, {args.steps} steps, each FMU in a fresh "
@@ -265,16 +268,23 @@ def main(argv=None) -> int:
     if not args.no_study:
         base = ROOT / "benchmarks" / "results"
         out_py, out_nat = base / "study_python", base / "study_native"
-        wall_py = run_study(out_py, native=False)
-        wall_nat = run_study(out_nat, native=True)
+        walls_py, walls_nat = [], []
+        for _ in range(max(1, args.repeat)):  # alternating: a change of the machine's load hits both
+            walls_py.append(run_study(out_py, native=False))
+            walls_nat.append(run_study(out_nat, native=True))
+        wall_py, wall_nat = min(walls_py), min(walls_nat)
         ssp = FMU_DIR / "study_dynamic.ssp"
         result["study"] = {"python_wall_s": round(wall_py, 1), "native_wall_s": round(wall_nat, 1),
+                           "python_walls_s": [round(w, 1) for w in walls_py],
+                           "native_walls_s": [round(w, 1) for w in walls_nat],
                            "speedup": round(wall_py / wall_nat, 2),
                            "python": where_time_goes(out_py, wall_py, str(ssp)),
                            "native": where_time_goes(out_nat, wall_nat, str(native.native_ssp(ssp))),
                            "per_component_us": {"python": per_component(out_py), "native": per_component(out_nat)}}
-        print(f"full default study: Python FMUs {wall_py:.1f} s, native FMUs {wall_nat:.1f} s: "
-              f"{wall_py / wall_nat:.2f}x faster (target >= 2x)")
+        print(f"full default study (fastest of {len(walls_py)}, alternating; all: Python "
+              f"{', '.join(f'{w:.1f}' for w in walls_py)} s, native {', '.join(f'{w:.1f}' for w in walls_nat)} s): "
+              f"Python FMUs {wall_py:.1f} s, native FMUs {wall_nat:.1f} s: {wall_py / wall_nat:.2f}x faster "
+              "(target >= 2x)")
         for kind in ("python", "native"):
             w = result["study"][kind]
             print(f"  {kind} study ({w['study_wall_s']} s), where the time goes: the two regimes run side by side;")
@@ -290,6 +300,9 @@ def main(argv=None) -> int:
         pc = result["study"]["per_component_us"]
         print("  per step inside the co-simulation, doStep + get/set (dynamic regime): " + ", ".join(
             f"{k} {pc['python']['dynamic'][k]:.1f} -> {v:.1f} µs" for k, v in pc["native"]["dynamic"].items()))
+    result["machine"]["load_average_at_end"] = os.getloadavg()
+    print(f"load average (1, 5, 15 min) at the start {result['machine']['load_average_at_start']}, at the end "
+          f"{result['machine']['load_average_at_end']} on {os.cpu_count()} cores")
     dest = ROOT / "benchmarks" / "results" / "bench_native.json"
     dest.parent.mkdir(parents=True, exist_ok=True)
     dest.write_text(json.dumps(result, indent=1) + "\n")

@@ -125,3 +125,19 @@ def test_libcosim_runs_the_native_study_archive_with_our_masters_results(archive
     # the tolerance of the Python FMUs' libcosim test (tests/cosim/test_libcosim.py)
     assert worst[comp][1] <= 1e-9
     assert np.ptp(ours.col("usque.q_hat[1]")) > 1e-4
+
+
+def test_lctsim_study_native_runs_the_native_archives_and_says_so(archives, tmp_path):
+    """``lctsim study --native``: its runs read the native archives, and the report names the
+    implementation that ran (the Python archives' name is checked in the equality tests above)."""
+    from orchestrator import recorder
+    from orchestrator.cli import main
+
+    out = tmp_path / "native"
+    args = ["study", "--native", "--no-build", "--duration", "4", "--window", "1", "--no-determined", "--out", str(out)]
+    assert main(args) == 0
+    assert "**estimator implementation**: native C FMUs" in (out / "report.md").read_text()
+    for view in ("dynamic", "nominal", "convergence_dynamic"):
+        data = recorder.RunData.load(out / "runs" / f"{view}.npz")
+        assert data.summary["task"]["ssp"].endswith("_native.ssp")
+        assert np.isfinite(data.rows).all()
