@@ -16,7 +16,7 @@ tool can swap one for the other. The archive carries:
   ``buildDescription.xml`` (FMI 3.0 format, which fmpy reads for 2.0 too);
 - ``binaries/linux64/<ModelIdentifier>.so``, compiled here with the system's C compiler (``cc``),
   linked against libm only;
-- the twin's ``documentation/``.
+- the twin's ``documentation/`` and ``documentation/native.md`` (``estimator_src/native/README.md``).
 
 A build is skipped when a digest of its inputs equals the one in ``fmus/native/.build-state.json``.
 """
@@ -235,6 +235,8 @@ def build_native(model_identifier: str, force: bool = False, twin_dir: Path | No
     for name in sorted(sources):
         h.update(name.encode())
         h.update(sources[name])
+    readme = (SRC_DIR / "README.md").read_bytes()
+    h.update(readme)
     h.update(" ".join(CFLAGS).encode())
     h.update(_cc_version("cc"))
     digest = h.hexdigest()
@@ -260,6 +262,7 @@ def build_native(model_identifier: str, force: bool = False, twin_dir: Path | No
         for name in zf.namelist():
             if name.startswith("documentation/"):
                 files[name] = zf.read(name)
+    files["documentation/native.md"] = readme
     NATIVE_DIR.mkdir(parents=True, exist_ok=True)
     tmp_out = out.with_suffix(".fmu.tmp")
     tmp_out.write_bytes(_zip(files))
