@@ -144,12 +144,12 @@ def test_the_native_fmu_runs_in_a_plain_c_host_with_an_empty_environment(built, 
 
 
 def test_lctsim_check_passes_on_every_native_fmu(built):
-    from orchestrator.fmu_check import check_isolated
+    from orchestrator.fmu_check import CHECKS, check_isolated
 
     for model in MODELS:
         rep = check_isolated(built[model][1], timeout_s=120)
         assert rep.passed, rep.format()
-        assert [r.name for r in rep.results] == ["validate", "lifecycle", "independence", "reset", "bad_input"]
+        assert len(rep.results) == len(CHECKS) >= 8  # every check ran, none was skipped
 
 
 # -- the FMI status discipline, through the raw FMI functions -------------------------------------------
