@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from lct_common.jit import njit
+from lct_common.kernel_status import FMU_BAD_INPUT, FMU_GATED, FMU_NONFINITE, FMU_REPAIRED  # noqa: F401
 
 # -- the FMU fast path -----------------------------------------------------------------------------------
 # An FMU adapter (lct_common.fmu_adapter.EstimatorSlave) keeps all Real variables in one value array
@@ -29,10 +30,29 @@ L_GYRO, L_MAGN, L_BREF, L_QADCS, L_WADCS, L_TORQUE, L_QHAT, L_WHAT, L_DIAG, L_ND
 none), q_hat, omega_hat, the diagnostics (-1: none), their number, then the number of runs of inputs to
 check for finiteness followed by the runs (start, stop), then the number of unit-quaternion inputs
 followed by their first indices."""
-FMU_BAD_INPUT = -1
-"""Status of a compiled FMU step that refused the inputs or the step size (and changed nothing)."""
-FMU_REPAIRED = 1
-"""Status of a compiled FMU step that made a step and wants the covariance repairs logged."""
+# Its return codes (lct_common.kernel_status): 0 a plain step; FMU_REPAIRED, FMU_GATED a step with something
+# to log; FMU_BAD_INPUT, FMU_NONFINITE - k a refused step that changed nothing. An FMU step saves the state
+# into ``bk`` (same shape) once the inputs have passed their check (:func:`fmu_save`), and puts it back when
+# the step would give a non-finite output (:func:`fmu_finish`); after an exception the adapter puts it back.
+
+# -- the sensors' physical range: a sample beyond it cannot come from the sensor -----------------------------
+GYRO_FULL_SCALE = 250.0 * math.pi / 180.0
+"""IAM-20380 full-scale range, rad/s (+-250 deg/s; its 16-bit output saturates at 250.1 deg/s)."""
+MAGN_FULL_SCALE = 800e-6
+"""RM-3100 measurement range, T (+-800 uT per axis)."""
+GATE_MARGIN = 1.1
+"""A sample is rejected when a component exceeds the full scale by more than this factor (a margin for
+scale-factor error and for a saturated sample, which is a real if clipped measurement)."""
+GYRO_GATE = GATE_MARGIN * GYRO_FULL_SCALE
+"""Largest accepted gyro component, rad/s (4.80 rad/s = 275 deg/s)."""
+MAGN_GATE = GATE_MARGIN * MAGN_FULL_SCALE
+"""Largest accepted magnetometer component, T (880 uT)."""
+
+
+@njit
+def in_range(v, gate):
+    """True when every component of the 3-vector ``v`` lies in ``[-gate, gate]``."""
+    return abs(v[0]) <= gate and abs(v[1]) <= gate and abs(v[2]) <= gate
 
 
 def fmu_layout(idx: dict, runs, quats) -> np.ndarray:
@@ -62,6 +82,45 @@ def fmu_inputs_ok(r, lay, h, tol):
         if not abs(nq - 1.0) <= tol:
             return False
     return True
+
+
+@njit
+def fmu_save(st, bk):
+    """The state ``st`` into its backup ``bk`` (same shape), before an FMU step changes it."""
+    bk[...] = st
+
+
+@njit
+def _first_nonfinite(v, n):
+    for i in range(n):
+        if not math.isfinite(v[i]):
+            return i
+    return -1
+
+
+@njit
+def fmu_finish(r, st, bk, lay, q_hat, omega_hat, diag, status):
+    """The end of an FMU step: if ``q_hat``, ``omega_hat`` and the first ``lay[L_NDIAG]`` values of ``diag``
+    are finite, write them into ``r`` and return ``status``; else put the state back from ``bk``, leave
+    ``r`` alone and return ``FMU_NONFINITE - k`` (``k``: the first non-finite output slot)."""
+    k = _first_nonfinite(q_hat, 4)
+    if k < 0:
+        k = _first_nonfinite(omega_hat, 3)
+        k = k + 4 if k >= 0 else -1
+    if k < 0:
+        k = _first_nonfinite(diag, lay[L_NDIAG])
+        k = k + 7 if k >= 0 else -1
+    if k >= 0:
+        return fmu_refuse(st, bk, k)
+    fmu_write_outputs(r, lay, q_hat, omega_hat, diag)
+    return status
+
+
+@njit
+def fmu_refuse(st, bk, k):
+    """Put the state back from ``bk`` and return the code of a refused step (``FMU_NONFINITE - k``)."""
+    st[...] = bk
+    return FMU_NONFINITE - k
 
 
 @njit
@@ -155,8 +214,13 @@ class EstimatorCore:
 
     fmu_layout = staticmethod(fmu_layout)
 
-    def fmu_status(self, status: int):
-        """Called by the adapter after a compiled FMU step that returned a positive status."""
+    def fmu_status(self, status: int) -> str | None:
+        """Called by the adapter after a compiled FMU step that returned a positive status; returns a
+        warning for the FMU's log, or None."""
+        if status == FMU_GATED:
+            return (f"a sensor sample beyond its physical range (gyro +-{GYRO_GATE:.3g} rad/s, magnetometer"
+                    f" +-{MAGN_GATE:.3g} T per axis) was rejected")
+        return None
 
     def on_first(self, q_adcs, omega_adcs, have_update: bool):
         """First step: with ``reset`` and an ADCS update available, start from it; else from q0."""

@@ -20,8 +20,9 @@ from estimator_src.base import (
     SW_HAT,
     EstimatorCore,
     SimpleState,
+    fmu_finish,
     fmu_inputs_ok,
-    fmu_write_outputs,
+    fmu_save,
     update_due,
 )
 from lct_common.jit import njit
@@ -39,14 +40,15 @@ def discretization_step(st, q_adcs, omega_adcs, count):
 
 
 @njit
-def discretization_fmu_step(r, st, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``)."""
+def discretization_fmu_step(r, st, bk, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``bk``: the state's
+    backup)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
     discretization_step(st, r[qa:qa + 4], r[wa:wa + 3], count)
-    fmu_write_outputs(r, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0])
-    return 0
+    return fmu_finish(r, st, bk, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0], 0)
 
 
 class Discretization(SimpleState, EstimatorCore):

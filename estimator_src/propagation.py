@@ -19,14 +19,18 @@ import numpy as np
 
 from estimator_src.base import (
     FMU_BAD_INPUT,
+    FMU_GATED,
+    GYRO_GATE,
     L_GYRO,
     L_QADCS,
     SQ_HAT,
     SW_HAT,
     EstimatorCore,
     SimpleState,
+    fmu_finish,
     fmu_inputs_ok,
-    fmu_write_outputs,
+    fmu_save,
+    in_range,
     update_due,
 )
 from lct_common.attitude import R_LCT_B, quat_propagate, quat_propagate_t
@@ -53,22 +57,29 @@ def propagation_step(st, h, omega_gyro_L, q_adcs, count):
     if update_due(st, count):
         for i in range(4):
             st[SQ_HAT + i] = q_adcs[i]
-    w0, w1, w2 = -omega_gyro_L[0], -omega_gyro_L[1], omega_gyro_L[2]
-    st[SW_HAT], st[SW_HAT + 1], st[SW_HAT + 2] = w0, w1, w2
+    status = 0
+    if in_range(omega_gyro_L, GYRO_GATE):
+        w0, w1, w2 = -omega_gyro_L[0], -omega_gyro_L[1], omega_gyro_L[2]
+        st[SW_HAT], st[SW_HAT + 1], st[SW_HAT + 2] = w0, w1, w2
+    else:
+        # a sample beyond the gyro's range is rejected: the previous step's rate is held
+        w0, w1, w2 = st[SW_HAT], st[SW_HAT + 1], st[SW_HAT + 2]
+        status = FMU_GATED
     st[SQ_HAT], st[SQ_HAT + 1], st[SQ_HAT + 2], st[SQ_HAT + 3] = quat_propagate_t(
         st[SQ_HAT], st[SQ_HAT + 1], st[SQ_HAT + 2], st[SQ_HAT + 3], w0, w1, w2, h)
-    return 0
+    return status
 
 
 @njit
-def propagation_fmu_step(r, st, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``)."""
+def propagation_fmu_step(r, st, bk, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``bk``: the state's
+    backup)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    fmu_save(st, bk)
     g, qa = lay[L_GYRO], lay[L_QADCS]
-    propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count)
-    fmu_write_outputs(r, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0])
-    return 0
+    status = propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count)
+    return fmu_finish(r, st, bk, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0], status)
 
 
 class Propagation(SimpleState, EstimatorCore):

@@ -79,6 +79,17 @@ def kernel_views(st):
 
 
 @njit
+def filter_finite(st):
+    """True when the filter's estimate ``x``, its covariance ``P`` and its reference attitude are finite
+    (what a step carries to the next one)."""
+    for i in range(R_QREF, R_P + N):
+        for j in range(ST_COLS):
+            if not math.isfinite(st[i, j]):
+                return False
+    return True
+
+
+@njit
 def chol_lower(a, out):
     """Lower Cholesky factor of the symmetric matrix ``a`` into ``out``; False if ``a`` is not
     numerically positive definite (a pivot <= 0 or non-finite)."""

@@ -55,14 +55,21 @@ import numpy as np
 
 from estimator_src.base import (
     FMU_BAD_INPUT,
+    FMU_GATED,
     FMU_REPAIRED,
+    GYRO_GATE,
     L_BREF,
     L_GYRO,
     L_MAGN,
+    L_NDIAG,
     L_QADCS,
+    MAGN_GATE,
     EstimatorCore,
+    fmu_finish,
     fmu_inputs_ok,
-    fmu_write_outputs,
+    fmu_refuse,
+    fmu_save,
+    in_range,
     update_taken,
 )
 from estimator_src.tuning import CONSISTENT, DYNAMIC, UsqueTuning, usque_tuning
@@ -84,6 +91,7 @@ from estimator_src.unscented import (
     W_SIGMA,
     FilterState,
     draw_sigma,
+    filter_finite,
     kernel_views,
     measurement_update_ws,
     predicted_moments,
@@ -106,10 +114,23 @@ F_RESET = 0
 def usque_advance(st, h, omega_L, b_magn_L, b_N):
     """One USQUE step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
     slots), from the samples as the LCT delivers them. Afterwards ``q_hat``, ``omega_hat`` (body) and
-    ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing."""
+    ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing.
+    Returns ``FMU_GATED`` when a sample was rejected, else 0."""
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
         kernel_views(st))
     sigma_v, sigma_u = par[P_SIGMA_V], par[P_SIGMA_U]
+    status = 0
+    # a sample beyond its sensor's range is rejected (estimator_src.base.GYRO_GATE, MAGN_GATE): a gyro
+    # sample by holding the previous step's corrected rate, omega_L = R_LCT<-B omega_hat + beta; a
+    # magnetometer sample by skipping the measurement update
+    if in_range(omega_L, GYRO_GATE):
+        g0, g1, g2 = omega_L[0], omega_L[1], omega_L[2]
+    else:
+        g0, g1, g2 = -omega_hat[0] + x[3], -omega_hat[1] + x[4], omega_hat[2] + x[5]
+        status = FMU_GATED
+    magn_ok = in_range(b_magn_L, MAGN_GATE)
+    if not magn_ok:
+        status = FMU_GATED
     # the magnetometer sample in body axes, R_LCT<-B = diag(-1, -1, 1) (Eq. 1)
     y_B = v3[0:3]
     y_B[0] = -b_magn_L[0]
@@ -126,8 +147,8 @@ def usque_advance(st, h, omega_L, b_magn_L, b_N):
     r_diag[0] = r2
     r_diag[1] = r2
     r_diag[2] = r2
-    if not measurement_update_ws(chi, x, p, ys, y_B, r_diag[0:3], W_SIGMA, wk):
-        s[S_SKIPPED] += 1.0  # only for a degenerate measurement: keep the prediction
+    if not magn_ok or not measurement_update_ws(chi, x, p, ys, y_B, r_diag[0:3], W_SIGMA, wk):
+        s[S_SKIPPED] += 1.0  # a rejected sample or a degenerate measurement: keep the prediction
     # -- 2. fold dp into the attitude, then reset dp (Eq. 9, 24) -------------------------------
     s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
     dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
@@ -143,7 +164,6 @@ def usque_advance(st, h, omega_L, b_magn_L, b_N):
         p[3 + i, 3 + i] += q_bias
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate each sigma point with its own bias ----------------------------------------
-    g0, g1, g2 = omega_L[0], omega_L[1], omega_L[2]
     for k in range(N_SIGMA):
         # omega_B = R_LCT<-B (omega_gyro - beta_k), R = diag(-1, -1, 1) (Eq. 1)
         qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = rotvec_step_t(-(g0 - chi[k, 3]), -(g1 - chi[k, 4]), g2 - chi[k, 5],
@@ -160,10 +180,11 @@ def usque_advance(st, h, omega_L, b_magn_L, b_N):
     dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
     normalize_into(q_hat)
     # -- outputs: the bias-corrected rate in body axes, the diagnostics ---------------------------
-    omega_hat[0] = -(omega_L[0] - x[3])
-    omega_hat[1] = -(omega_L[1] - x[4])
-    omega_hat[2] = omega_L[2] - x[5]
+    omega_hat[0] = -(g0 - x[3])
+    omega_hat[1] = -(g1 - x[4])
+    omega_hat[2] = g2 - x[5]
     usque_diagnostics(x, p, s, diag)
+    return status
 
 
 @njit
@@ -189,24 +210,28 @@ def usque_on_update(st, q_adcs):
 @njit
 def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
     """``EstimatorCore.step`` compiled: the ADCS-update detection and reset (estimator_src.base), then
-    :func:`usque_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged."""
+    :func:`usque_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged, else
+    ``FMU_GATED`` when a sample was rejected, else 0."""
     s = st[R_S]
     if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
         usque_on_update(st, q_adcs)
-    usque_advance(st, h, omega_L, b_magn_L, b_N)
-    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else 0
+    gated = usque_advance(st, h, omega_L, b_magn_L, b_N)
+    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else gated
 
 
 @njit
-def usque_fmu_step(r, st, lay, count, h, tol):
+def usque_fmu_step(r, st, bk, lay, count, h, tol):
     """A whole FMU step on the FMU's value array ``r`` (``estimator_src.base.fmu_layout``): check the
-    inputs (``FMU_BAD_INPUT``, nothing changed), :func:`usque_step`, outputs into ``r``."""
+    inputs (``FMU_BAD_INPUT``, nothing changed), save the state into ``bk``, :func:`usque_step`, outputs
+    into ``r`` if they and the filter state are finite (else the state back: ``FMU_NONFINITE - k``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    fmu_save(st, bk)
     g, m, b, qa = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS]
     status = usque_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], count)
-    fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:6])
-    return status
+    if not filter_finite(st):
+        return fmu_refuse(st, bk, 7 + lay[L_NDIAG])
+    return fmu_finish(r, st, bk, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:6], status)
 
 
 class Usque(FilterState, EstimatorCore):
@@ -258,6 +283,8 @@ class Usque(FilterState, EstimatorCore):
     def fmu_status(self, status):
         if status == FMU_REPAIRED:
             self._log_repairs(log, "USQUE")
+            return None
+        return super().fmu_status(status)
 
     # -- diagnostics (ICD) -------------------------------------------------------------------------
     @property

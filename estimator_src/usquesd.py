@@ -67,16 +67,23 @@ import numpy as np
 
 from estimator_src.base import (
     FMU_BAD_INPUT,
+    FMU_GATED,
     FMU_REPAIRED,
+    GYRO_GATE,
     L_BREF,
     L_GYRO,
     L_MAGN,
+    L_NDIAG,
     L_QADCS,
     L_TORQUE,
     L_WADCS,
+    MAGN_GATE,
     EstimatorCore,
+    fmu_finish,
     fmu_inputs_ok,
-    fmu_write_outputs,
+    fmu_refuse,
+    fmu_save,
+    in_range,
     update_taken,
 )
 from estimator_src.tuning import CONSISTENT, DYNAMIC, INERTIA_DEFAULT, UsquesdTuning, usquesd_tuning
@@ -98,6 +105,7 @@ from estimator_src.unscented import (
     W_SIGMA,
     FilterState,
     draw_sigma,
+    filter_finite,
     kernel_views,
     measurement_update_ws,
     predicted_moments,
@@ -185,7 +193,24 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
     z[5] = b_magn_L[2] * im
     for j in range(6):
         r_diag[j] = 1.0
-    if not measurement_update_ws(chi, x, p, zs, z, r_diag, W_SIGMA, wk):
+    # a sample beyond its sensor's range (estimator_src.base.GYRO_GATE, MAGN_GATE) is rejected: its three
+    # rows leave the measurement, which then has the other sensor's rows only (or is skipped)
+    gyro_ok = in_range(omega_gyro_L, GYRO_GATE)
+    magn_ok = in_range(b_magn_L, MAGN_GATE)
+    status = 0 if gyro_ok and magn_ok else FMU_GATED
+    if gyro_ok and magn_ok:
+        updated = measurement_update_ws(chi, x, p, zs, z, r_diag, W_SIGMA, wk)
+    elif gyro_ok or magn_ok:
+        if not gyro_ok:  # the magnetometer rows into the first three columns
+            for k in range(N_SIGMA):
+                for j in range(3):
+                    zs[k, j] = zs[k, 3 + j]
+            for j in range(3):
+                z[j] = z[3 + j]
+        updated = measurement_update_ws(chi, x, p, zs[:, 0:3], z[0:3], r_diag[0:3], W_SIGMA, wk)
+    else:
+        updated = False
+    if not updated:
         s[S_SKIPPED] += 1.0
     # -- 2. fold and reset dp ------------------------------------------------------------------
     s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
@@ -228,6 +253,7 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
     for i in range(3):
         omega_hat[i] = x[3 + i]
     usquesd_diagnostics(x, p, s, diag)
+    return status
 
 
 @njit
@@ -261,21 +287,24 @@ def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, 
     s = st[R_S]
     if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
         usquesd_on_update(st, q_adcs, omega_adcs)
-    usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B)
-    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else 0
+    gated = usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B)
+    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else gated
 
 
 @njit
-def usquesd_fmu_step(r, st, lay, count, h, tol):
+def usquesd_fmu_step(r, st, bk, lay, count, h, tol):
     """A whole FMU step on the FMU's value array ``r`` (``estimator_src.base.fmu_layout``): check the
-    inputs (``FMU_BAD_INPUT``, nothing changed), :func:`usquesd_step`, outputs into ``r``."""
+    inputs (``FMU_BAD_INPUT``, nothing changed), save the state into ``bk``, :func:`usquesd_step`, outputs
+    into ``r`` if they and the filter state are finite (else the state back: ``FMU_NONFINITE - k``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    fmu_save(st, bk)
     g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], lay[L_TORQUE]
     status = usquesd_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
                           r[tq:tq + 3])
-    fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:3])
-    return status
+    if not filter_finite(st):
+        return fmu_refuse(st, bk, 7 + lay[L_NDIAG])
+    return fmu_finish(r, st, bk, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:3], status)
 
 
 class Usquesd(FilterState, EstimatorCore):
@@ -358,6 +387,8 @@ class Usquesd(FilterState, EstimatorCore):
     def fmu_status(self, status):
         if status == FMU_REPAIRED:
             self._log_repairs(log, "USQUESD")
+            return None
+        return super().fmu_status(status)
 
     @property
     def sigma_att(self) -> float:

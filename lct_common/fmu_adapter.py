@@ -37,6 +37,7 @@ above, which names the reason.
 
 from __future__ import annotations
 
+import copy
 import math
 import struct
 import traceback
@@ -47,6 +48,8 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real
 
 from lct_common.jit import njit
+from lct_common.kernel_status import FMU_NONFINITE
+from lct_common.ranges import Choice, OrPreset, Quaternion, check, describe
 
 _CAPACITY = 512
 QUAT_NORM_TOL = 1e-6
@@ -90,14 +93,21 @@ class VectorSlave(Fmi2Slave):
         self._last_set = (None, None, None, None)
         self._bytes = memoryview(self._r).cast("B")  # the value array as bytes, for struct.pack_into
         self._int_names: dict[int, str] = {}
+        self._outputs: list[tuple[str, slice]] = []
+        self._valid: list[tuple[str, object, object]] = []  # (name, rule, Real view or None: an attribute)
+        self._started = False
 
     # -- declaration -------------------------------------------------------------------------------
-    def add_real(self, name, n=None, causality="output", description="", start=0.0, variability=None):
+    def add_real(self, name, n=None, causality="output", description="", start=0.0, variability=None, valid=None):
         """Declare a Real scalar (``n=None``) or the vector ``name[1..n]``; return its array view.
 
         ``causality`` is one of ``input``, ``output``, ``parameter``, ``local``. Parameters are
-        ``fixed`` (set before initialisation); inputs and outputs are ``continuous``.
+        ``fixed`` (set before initialisation); inputs and outputs are ``continuous``. ``valid``: the
+        parameter's rule (``lct_common.ranges``), checked when initialisation ends and appended to
+        the description.
         """
+        if valid is not None:
+            description = describe(description, valid)
         caus = getattr(Fmi2Causality, causality)
         if variability is None:
             variability = "fixed" if causality == "parameter" else "continuous"
@@ -119,6 +129,10 @@ class VectorSlave(Fmi2Slave):
         view = slice(first, first + len(names))
         if causality == "input":
             self._inputs.append((name, view))
+        elif causality == "output":
+            self._outputs.append((name, view))
+        if valid is not None:
+            self._valid.append((name, valid, view))
         if n is None:
             return first
         return view
@@ -132,13 +146,16 @@ class VectorSlave(Fmi2Slave):
 
         return set_
 
-    def add_int(self, name, causality="parameter", description="", start=0, variability=None):
-        return self._add_other(Integer, int, name, causality, description, start, variability)
+    def add_int(self, name, causality="parameter", description="", start=0, variability=None, valid=None):
+        return self._add_other(Integer, int, name, causality, description, start, variability, valid)
 
     def add_bool(self, name, causality="parameter", description="", start=False, variability=None):
-        return self._add_other(Boolean, bool, name, causality, description, start, variability)
+        return self._add_other(Boolean, bool, name, causality, description, start, variability, None)
 
-    def _add_other(self, cls, cast, name, causality, description, start, variability):
+    def _add_other(self, cls, cast, name, causality, description, start, variability, valid):
+        if valid is not None:
+            description = describe(description, valid)
+            self._valid.append((name, valid, None))
         caus = getattr(Fmi2Causality, causality)
         if variability is None:
             variability = "fixed" if causality == "parameter" else "discrete"
@@ -171,43 +188,111 @@ class VectorSlave(Fmi2Slave):
 
     # -- FMI ---------------------------------------------------------------------------------------------
     def exit_initialization_mode(self):
-        # Never raise into pythonfmu: its C++ wrapper releases the instance's Python objects when
-        # an exception reaches it, and releases them again when the host frees the instance, a
-        # use-after-free that later crashes the host's garbage collector. A bad parameter is
-        # logged here and every following step is refused with the reason.
+        """Check every parameter against its valid range, then build the core (``start``).
+
+        Returns True, or logs the reason (error level: each bad parameter with its valid range, or the
+        exception of ``start``) and returns False, which an FMI wrapper reports as fmi2Error. It never
+        raises: pythonfmu 0.7.0's C++ wrapper releases the instance's Python objects when an exception
+        reaches it, and again when the host frees the instance, a use-after-free that later crashes the
+        host. pythonfmu's wrapper ignores the return value, so the reason is also kept and every later
+        step is refused with it.
+        """
+        self._started = False
+        problems = self.parameter_problems()
+        if problems:
+            for msg in problems:
+                self._error(msg)
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            return self._init_failed(problems[0] + more)
         try:
             self.start()
         except Exception as exc:
-            self._init_error = f"initialisation failed: {exc}"
-            self._error(self._init_error)
-            self._failed = True
+            return self._init_failed(f"initialisation failed: {type(exc).__name__}: {exc}", log=True)
+        self._failed = False
+        self._started = True
+        return True
+
+    def _init_failed(self, why, log=False):
+        self._init_error = why
+        if log:
+            self._error(why)
+        self._failed = True
+        return False
+
+    def parameter_problems(self) -> list[str]:
+        """One message per parameter outside its declared valid range (empty: all valid). A
+        subclass adds the constraints between parameters."""
+        out = []
+        for name, rule, view in self._valid:
+            value = getattr(self, name) if view is None else self._r[view]
+            msg = check(name, value, rule)
+            if msg is not None:
+                out.append(msg)
+        return out
 
     def do_step(self, current_time, step_size):
-        if self._failed:
-            why = getattr(self, "_init_error", None) or "an earlier step failed"
-            self._error(f"the instance is in an error state ({why}); reset or free it", current_time)
+        why = self._refusal(current_time, step_size)
+        if why is not None:
+            self._error(why, current_time)
             return False
-        if not (step_size > 0.0) or not math.isfinite(step_size):
-            self._error(f"communication step size must be positive and finite, got {step_size!r}",
-                        current_time)
-            return False
-        msg = self._validate_inputs()
-        if msg is not None:
-            self._error(msg, current_time)
-            return False
+        snap = self.snapshot()
         try:
             self.step(current_time, step_size)
         except Exception as exc:
+            self.restore(snap)
             return self._step_failed(exc, current_time)
+        bad = self._nonfinite_output()
+        if bad is not None:
+            self.restore(snap)
+            self._error(f"the step would make output {bad} non-finite: step refused, nothing changed",
+                        current_time)
+            return False
         return True
 
+    def _refusal(self, current_time, step_size):
+        """Why a step must be refused before it is tried (no instance, bad step size or inputs), or None."""
+        if self._failed:
+            why = getattr(self, "_init_error", None) or "initialisation failed"
+            return f"the instance cannot step: {why}; set valid parameters and reset it, or free it"
+        if not self._started:
+            return "fmi2DoStep before initialisation ended (fmi2ExitInitializationMode)"
+        if not (step_size > 0.0) or not math.isfinite(step_size):
+            return f"communication step size must be positive and finite, got {step_size!r}"
+        return self._validate_inputs()
+
+    def snapshot(self):
+        """What a refused step restores (the value array; subclasses add their core's state)."""
+        return self._r.copy()
+
+    def restore(self, snap):
+        self._r[:] = snap
+
+    def _nonfinite_output(self):
+        """The name of the first Real output that is not finite, or None."""
+        r = self._r
+        for name, view in self._outputs:
+            vals = r[view]
+            if not np.isfinite(vals).all():
+                if view.stop - view.start == 1:
+                    return name
+                return f"{name}[{int(np.flatnonzero(~np.isfinite(vals))[0]) + 1}]"
+        return None
+
+    def _output_label(self, k):
+        """The name of the ``k``-th Real output slot in declaration order (``name[i]`` for vectors)."""
+        for name, view in self._outputs:
+            n = view.stop - view.start
+            if k < n:
+                return name if n == 1 else f"{name}[{k + 1}]"
+            k -= n
+        return "the core's internal state"
+
     def _step_failed(self, exc, current_time):
-        """An exception inside the core: log it (with where it was raised), enter the error state,
-        refuse the step."""
+        """An exception inside the core (whose state the caller has restored): log it, with where it
+        was raised, and refuse the step; the instance stays usable."""
         tb = traceback.extract_tb(exc.__traceback__)[-1]
         self._error(f"{type(exc).__name__} in step: {exc} ({tb.filename.rsplit('/', 1)[-1]}:"
-                    f"{tb.lineno})", current_time)
-        self._failed = True
+                    f"{tb.lineno}); step refused, nothing changed", current_time)
         return False
 
     def _validate_inputs(self):
@@ -360,7 +445,7 @@ class EstimatorSlave(VectorSlave):
         self.add_bool("reset", "parameter",
                       "reset the attitude to q_adcs at each ADCS update (false: convergence study)", True)
         self.v_q0 = self.add_real("q0", 4, "parameter", "initial attitude estimate q_BN when no ADCS update"
-                                  " is used (reset=false)", start=[0.0, 0.0, 0.0, 1.0])
+                                  " is used (reset=false)", start=[0.0, 0.0, 0.0, 1.0], valid=Quaternion())
         self.declare()
         self.core = None
 
@@ -369,13 +454,15 @@ class EstimatorSlave(VectorSlave):
 
     # -- the filters' shared declarations ---------------------------------------------------------
     def declare_presets(self, overrides):
-        """``tuning`` and ``regime`` (Table 2 presets) and one Real parameter per ``(name, description)``
-        of ``overrides``, whose negative start value means "take the preset"."""
+        """``tuning`` and ``regime`` (Table 2 presets) and one Real parameter per ``(name, description,
+        valid range)`` of ``overrides``, whose negative start value means "take the preset"."""
         self.add_int("tuning", "parameter", "tuning preset: 0 = paper Table 2 as printed, 1 = consistent with"
-                     " the simulated sensors", 1)
-        self.add_int("regime", "parameter", "Table 2 initial values: 0 = dynamic, 1 = nominal", 0)
-        self.v_over = {name: self.add_real(name, None, "parameter", desc + "; negative = from the preset", -1.0)
-                       for name, desc in overrides}
+                     " the simulated sensors", 1, valid=Choice((0, 1), "paper, consistent"))
+        self.add_int("regime", "parameter", "Table 2 initial values: 0 = dynamic, 1 = nominal", 0,
+                     valid=Choice((0, 1), "dynamic, nominal"))
+        self.v_over = {name: self.add_real(name, None, "parameter", desc + "; negative = from the preset", -1.0,
+                                           valid=OrPreset(rule))
+                       for name, desc, rule in overrides}
 
     def preset_kwargs(self):
         """The core's keyword arguments for the presets and the overrides declared above."""
@@ -416,27 +503,52 @@ class EstimatorSlave(VectorSlave):
                    "diag": diag.start if diag is not None else -1,
                    "ndiag": diag.stop - diag.start if diag is not None else 0}
             lay = self.core.fmu_layout(idx, runs, quats)
-            self._fast = (kernel, r, state, lay)
+            self._fast = (kernel, r, state, np.empty_like(state), lay)
 
     _fast = None
-    """``(kernel, value array, core state, layout)`` of the compiled FMU step, or None."""
+    """``(kernel, value array, core state, its backup, layout)`` of the compiled FMU step, or None."""
 
     def do_step(self, current_time, step_size):
         fast = self._fast
-        if fast is not None:
-            kernel, r, state, lay = fast
+        if fast is not None and self._started:
+            kernel, r, state, backup, lay = fast
             try:
-                status = kernel(r, state, lay, self.adcs_count, step_size, QUAT_NORM_TOL)
+                status = kernel(r, state, backup, lay, self.adcs_count, step_size, QUAT_NORM_TOL)
             except Exception as exc:
-                self._fast = None
+                # the kernel saved the state in ``backup`` once the inputs had passed their check
+                state[...] = backup
                 return self._step_failed(exc, current_time)
             if status == 0:
                 return True
             if status > 0:
-                self.core.fmu_status(status)
+                msg = self.core.fmu_status(status)
+                if msg is not None:
+                    self.log(f"[{self.instance_name}] {msg} at t = {current_time:.6f} s", Fmi2Status.warning)
                 return True
-            # refused (status < 0), nothing changed: the Python path below finds and names the reason
+            if status <= FMU_NONFINITE:
+                # the kernel restored the state and left the outputs as they were
+                what = self._output_label(FMU_NONFINITE - status)
+                self._error(f"the step would make {what} non-finite: step refused, nothing changed", current_time)
+                return False
+            # refused input (FMU_BAD_INPUT), nothing changed: the Python path below finds and names it
         return VectorSlave.do_step(self, current_time, step_size)
+
+    def snapshot(self):
+        core = self.core
+        if core is None:
+            return None, None
+        st = getattr(core, "_st", None)
+        return self._r.copy(), (st.copy() if st is not None else copy.deepcopy(core))
+
+    def restore(self, snap):
+        r, core = snap
+        if r is None:
+            return
+        self._r[:] = r
+        if isinstance(core, np.ndarray):
+            self.core._st[...] = core
+        else:
+            self.core = core
 
     def step(self, t, h):
         g, m, b, qa, wa = self._step_inputs

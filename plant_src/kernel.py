@@ -136,6 +136,9 @@ O_QDET, O_WDET, O_HW, O_TAUW, O_MTQ, O_RN, O_ECL, O_WSPD, O_TEXT, O_NVEC = (
 N_OUT = 59
 N_RND_LCT = 6
 N_RND_ADCS = 22
+N_BACKUP = N_FS + N_IST + N_OUT
+"""Length of the backup :func:`advance` keeps of ``fs``, ``ist`` and ``out`` (ticks stay exact in float64
+up to 2^53 us, 285 years)."""
 
 
 @njit
@@ -246,11 +249,44 @@ def _slow_torques(x, pf, surfaces, r_n, v_n, sun_n, eclipse, out, scr):
 
 
 @njit
-def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
-    """Advance the plant from tick ``ist[S_T]`` to tick ``t1`` and write the outputs at ``t1``.
+def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out, bk):
+    """Advance the plant from tick ``ist[S_T]`` to tick ``t1`` and write the outputs at ``t1``; return 0.
 
-    ``fs``: packed float state (FS_*), ``fc``: packed constants (C_*), ``pf``/``pi``: parameters.
+    ``fs``: packed float state (FS_*), ``fc``: packed constants (C_*), ``pf``/``pi``: parameters. If an
+    output at ``t1`` (or the state) would not be finite, ``fs``, ``ist`` and ``out`` are put back as they
+    were from the backup ``bk`` (:data:`N_BACKUP` values) and ``1 + k`` is returned, ``k`` the first
+    non-finite output slot (``N_OUT``: the state).
     """
+    _save(fs, ist, out, bk)
+    status = _advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out)
+    if status != 0:
+        _restore(fs, ist, out, bk)
+    return status
+
+
+@njit
+def _save(fs, ist, out, bk):
+    for i in range(N_FS):
+        bk[i] = fs[i]
+    for i in range(N_IST):
+        bk[N_FS + i] = ist[i]
+    for i in range(N_OUT):
+        bk[N_FS + N_IST + i] = out[i]
+
+
+@njit
+def _restore(fs, ist, out, bk):
+    for i in range(N_FS):
+        fs[i] = bk[i]
+    for i in range(N_IST):
+        ist[i] = np.int64(bk[N_FS + i])
+    for i in range(N_OUT):
+        out[i] = bk[N_FS + N_IST + i]
+
+
+@njit
+def _advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
+    """:func:`advance` without the backup; returns its status."""
     x = fs[FS_X : FS_X + 11]
     aux = fs[FS_AUX : FS_AUX + N_AUX]
     xg = fs[FS_XG : FS_XG + 12].reshape((3, 4))
@@ -334,6 +370,13 @@ def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
             )
     ist[S_T] = t
     write_outputs(x, t, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out, env, scr)
+    for i in range(N_OUT):
+        if not math.isfinite(out[i]):
+            return 1 + i
+    for i in range(FS_WORK):
+        if not math.isfinite(fs[i]):
+            return 1 + N_OUT
+    return 0
 
 
 @njit

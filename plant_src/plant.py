@@ -12,6 +12,13 @@ t = 0 values with ``adcs_count = 1`` before the first step. After ``advance(h)``
 outputs are the values at t + h; the 200 Hz sensor outputs are sampled at multiples of
 ``lct_period`` and held in between (the plant works with any communication step on the tick
 grid, e.g. 1 ms, while the sensors stay at 200 Hz).
+
+Steps of any size: a step that is not a whole number of ticks (1/300 s, 1e-12 s) ends at the nearest
+tick, and the rounding is carried to the next step, so it never accumulates (the plant's clock has a
+resolution of 1 us; a step shorter than half a tick may leave the outputs as they were). A long step
+is made in pieces of at most :data:`CHUNK_TICKS`, so its memory stays bounded; a step longer than
+:data:`MAX_STEP` is refused (one call would block its host for seconds: split it). A step either
+completes or raises and leaves the plant exactly as before it, outputs included.
 """
 
 from __future__ import annotations
@@ -28,6 +35,10 @@ from plant_src.params import MU_EARTH, OMEGA_EARTH, P_SUN_1AU, PlantParams
 from plant_src.sensors import gyro_discretisation, gyro_steady_state, magn_sample
 
 TICKS_PER_S = 1_000_000
+MAX_STEP = 3600.0
+"""Longest communication step, s (one hour of simulated time takes about 2 s to compute)."""
+CHUNK_TICKS = 10 * TICKS_PER_S
+"""A step longer than this many ticks (10 s) is made in pieces of at most this length."""
 _BLOCK_LCT = 20_000
 _BLOCK_ADCS = 1_000
 
@@ -244,25 +255,16 @@ class CubeSatPlant:
         )
         self._tick = 0
         self._lim = 0
+        self._bk = np.empty(K.N_BACKUP)
         self._igrf_values = self.igrf.values
         self._prepare(0)
 
     @staticmethod
     def _check(p: PlantParams):
-        for name in ("adcs_period", "lct_period", "mass", "rw_h_max", "rw_tau_max", "mtq_m_max", "igrf_dt"):
-            v = getattr(p, name)
-            if not (v > 0 and math.isfinite(v)):
-                raise ValueError(f"{name} must be positive and finite, got {v!r}")
-        if int(p.control_mode) not in (0, 1, 2):
-            raise ValueError(f"control_mode must be 0, 1 or 2, got {p.control_mode!r}")
-        if int(p.adcs_knowledge) not in (0, 1):
-            raise ValueError(f"adcs_knowledge must be 0 or 1, got {p.adcs_knowledge!r}")
-        if int(p.n_substeps) < 1:
-            raise ValueError("n_substeps must be >= 1")
-        if not np.all(np.isfinite(p.q0)) or np.linalg.norm(p.q0) == 0:
-            raise ValueError("q0 must be a finite, non-zero quaternion")
-        if not np.all(np.isfinite(p.omega0)):
-            raise ValueError("omega0 must be finite")
+        """Every parameter in its valid range (``PlantParams.problems``), else ValueError naming them."""
+        problems = p.problems()
+        if problems:
+            raise ValueError("; ".join(problems))
 
     def _init_sensors(self):
         """The t = 0 LCT samples: gyro filters in steady state at the initial rate."""
@@ -306,19 +308,33 @@ class CubeSatPlant:
     def adcs_count(self) -> int:
         return int(self.ist[K.S_COUNT])
 
-    def advance(self, h: float):
-        """One communication step of ``h`` seconds (a whole number of ticks)."""
-        n = round(h * TICKS_PER_S)
-        if n <= 0 or abs(n - h * TICKS_PER_S) > 1e-3:
-            raise ValueError(f"step {h!r} s is not a positive whole number of 1 us ticks")
+    def advance(self, h: float) -> int | None:
+        """One communication step of ``h`` seconds, any positive size up to :data:`MAX_STEP` (module
+        docstring). Returns the number of ticks when ``h`` is a whole number of them (such a step does
+        not touch the carried rounding), else None."""
+        if not (0.0 < h <= MAX_STEP):
+            raise ValueError(f"communication step {h!r} s is outside (0, {MAX_STEP:g}] s")
+        exact = h * TICKS_PER_S
+        n = round(exact)
+        if abs(n - exact) <= 1e-3:
+            self.advance_ticks(n)
+            return n
+        carry = self._carry + exact
+        n = math.floor(carry + 0.5)
         self.advance_ticks(n)
+        self._carry = carry - n
+        return None
+
+    _carry = 0.0
+    """Ticks by which the plant's clock leads the sum of the steps (|carry| <= 1/2), from rounding."""
 
     def advance_ticks(self, n: int):
         """One communication step of ``n`` ticks (the hot path: Python ints only, then the kernel)."""
         t1 = self._tick + n
-        if t1 >= self._lim:
-            self._prepare(t1)
-        K.advance(
+        if t1 >= self._lim or n > CHUNK_TICKS:
+            self._advance_long(t1)
+            return
+        bad = K.advance(
             t1,
             self.fs,
             self.fc,
@@ -329,8 +345,46 @@ class CubeSatPlant:
             self.rnd_lct,
             self.rnd_adcs,
             self.out,
+            self._bk,
         )
+        if bad:
+            raise FloatingPointError(self._nonfinite(bad))
         self._tick = t1
+
+    def _nonfinite(self, code: int) -> str:
+        k = code - 1
+        what = "the state"
+        for name, (off, size, _, _) in OUTPUTS.items():
+            if off <= k < off + size:
+                what = f"output {name}" if size == 1 else f"output {name}[{k - off + 1}]"
+        return f"the step would make {what} non-finite; the plant is as it was before the step"
+
+    def _advance_long(self, t1: int):
+        """The step to ``t1`` when it needs new random numbers or IGRF points, or is longer than
+        :data:`CHUNK_TICKS`: in pieces ending on the LCT sample grid, each after :meth:`_prepare`; on
+        failure everything, the random generators included, is put back."""
+        saved = (self.fs.copy(), self.ist.copy(), self.out.copy(), self._tick, self._lim, self.rnd_lct,
+                 self.rnd_adcs, self._gen_lct.bit_generator.state, self._gen_adcs.bit_generator.state)
+        lct = int(self.pi[K.I_LCT])
+        try:
+            while self._tick < t1:
+                t = t1
+                if t - self._tick > CHUNK_TICKS:
+                    t = (self._tick + CHUNK_TICKS) // lct * lct
+                if t >= self._lim:
+                    self._prepare(t)
+                bad = K.advance(t, self.fs, self.fc, self.pf, self.pi, self.ist, self._igrf_values, self.rnd_lct,
+                                self.rnd_adcs, self.out, self._bk)
+                if bad:
+                    raise FloatingPointError(self._nonfinite(bad))
+                self._tick = t
+        except BaseException:
+            fs, ist, out, self._tick, self._lim, self.rnd_lct, self.rnd_adcs, g_lct, g_adcs = saved
+            self.fs[:], self.ist[:], self.out[:] = fs, ist, out
+            self._gen_lct.bit_generator.state = g_lct
+            self._gen_adcs.bit_generator.state = g_adcs
+            self._igrf_values = self.igrf.values
+            raise
 
     def _prepare(self, t1: int):
         """Refill the random blocks and grow the IGRF grid so that the step to ``t1`` has what it needs."""

@@ -2,6 +2,7 @@
 
 from estimator_src.extrapolation import Extrapolation
 from lct_common.fmu_adapter import EstimatorSlave
+from lct_common.ranges import Choice
 
 
 class EstimatorExtrapolation(EstimatorSlave):
@@ -11,7 +12,8 @@ class EstimatorExtrapolation(EstimatorSlave):
 
     def declare(self):
         self.add_int("method", "parameter", "0 = linear in the quaternion components, normalised (paper);"
-                     " 1 = geodesic (constant-rate continuation of the last update interval)", 0)
+                     " 1 = geodesic (constant-rate continuation of the last update interval)", 0,
+                     valid=Choice((0, 1), "linear, geodesic"))
 
     def make_core(self):
         return Extrapolation(reset=self.reset, q0=self.r(self.v_q0), method=self.method)

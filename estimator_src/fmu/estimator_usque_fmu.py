@@ -2,15 +2,17 @@
 
 from estimator_src.usque import Usque
 from lct_common.fmu_adapter import EstimatorSlave
+from lct_common.ranges import non_negative, positive
 
+# name, description, valid range of a value that is not negative (negative: the preset's value)
 _OVERRIDES = (
-    ("sigma_v", "gyro angle random walk sigma_v, rad/s^(1/2) (Eq. 18-19)"),
-    ("sigma_u", "gyro bias random walk sigma_u, rad/s^(3/2) (Eq. 18-19)"),
-    ("sigma_magn", "magnetometer noise sigma_magn, T (Eq. 20)"),
-    ("beta0", "initial gyro bias on every LCT axis, rad/s (Table 2)"),
-    ("sigma_beta0", "initial bias standard deviation, rad/s (Eq. 17)"),
-    ("sigma_dp0", "initial attitude-error standard deviation, rad (Eq. 17)"),
-    ("sigma_reset_att", "attitude standard deviation taken at an ADCS reset, rad"),
+    ("sigma_v", "gyro angle random walk sigma_v, rad/s^(1/2) (Eq. 18-19)", positive(1.0)),
+    ("sigma_u", "gyro bias random walk sigma_u, rad/s^(3/2) (Eq. 18-19)", non_negative(1e-2)),
+    ("sigma_magn", "magnetometer noise sigma_magn, T (Eq. 20)", positive(1e-3)),
+    ("beta0", "initial gyro bias on every LCT axis, rad/s (Table 2)", non_negative(1.0)),
+    ("sigma_beta0", "initial bias standard deviation, rad/s (Eq. 17)", positive(1.0)),
+    ("sigma_dp0", "initial attitude-error standard deviation, rad (Eq. 17)", positive(4.0)),
+    ("sigma_reset_att", "attitude standard deviation taken at an ADCS reset, rad", positive(1.0)),
 )
 
 

@@ -3,18 +3,23 @@
 from estimator_src.tuning import INERTIA_DEFAULT
 from estimator_src.usquesd import Usquesd
 from lct_common.fmu_adapter import EstimatorSlave
+from lct_common.ranges import Interval, non_negative, positive
 
+# name, description, valid range of a value that is not negative (negative: the preset's value)
 _OVERRIDES = (
-    ("sigma_Q_omega", "rate process noise per step sigma_Q,omega, rad/s (Eq. 22)"),
-    ("sigma_Q_dp", "attitude process noise per step sigma_Q,dp, rad (Eq. 22)"),
-    ("sigma_gyro", "gyro noise per sample sigma_gyro, rad/s (Eq. 23)"),
-    ("sigma_magn", "magnetometer noise sigma_magn, T (Eq. 23)"),
-    ("omega0", "initial rate on every body axis, rad/s (Table 2)"),
-    ("sigma_omega0", "initial rate standard deviation, rad/s (Eq. 21)"),
-    ("sigma_dp0", "initial attitude-error standard deviation, rad (Eq. 21)"),
-    ("sigma_reset_att", "attitude standard deviation taken at an ADCS reset, rad"),
-    ("sigma_reset_omega", "rate standard deviation taken at an ADCS reset when reset_rate is true, rad/s"),
+    ("sigma_Q_omega", "rate process noise per step sigma_Q,omega, rad/s (Eq. 22)", non_negative(1.0)),
+    ("sigma_Q_dp", "attitude process noise per step sigma_Q,dp, rad (Eq. 22)", non_negative(1.0)),
+    ("sigma_gyro", "gyro noise per sample sigma_gyro, rad/s (Eq. 23)", positive(1.0)),
+    ("sigma_magn", "magnetometer noise sigma_magn, T (Eq. 23)", positive(1e-3)),
+    ("omega0", "initial rate on every body axis, rad/s (Table 2)", non_negative(10.0)),
+    ("sigma_omega0", "initial rate standard deviation, rad/s (Eq. 21)", positive(10.0)),
+    ("sigma_dp0", "initial attitude-error standard deviation, rad (Eq. 21)", positive(4.0)),
+    ("sigma_reset_att", "attitude standard deviation taken at an ADCS reset, rad", positive(1.0)),
+    ("sigma_reset_omega", "rate standard deviation taken at an ADCS reset when reset_rate is true, rad/s",
+     positive(10.0)),
 )
+INERTIA_RANGE = Interval(1e-4, 1e3)
+"""Valid principal moment of inertia, kg.m2 (each)."""
 
 
 class EstimatorUsquesd(EstimatorSlave):
@@ -27,7 +32,7 @@ class EstimatorUsquesd(EstimatorSlave):
     def declare(self):
         self.declare_presets(_OVERRIDES)
         self.v_inertia = self.add_real("inertia", 3, "parameter", "principal moments of inertia Ix, Iy, Iz,"
-                                       " kg.m2 (Eq. 14)", start=list(INERTIA_DEFAULT))
+                                       " kg.m2 (Eq. 14)", start=list(INERTIA_DEFAULT), valid=INERTIA_RANGE)
         self.add_bool("reset_rate", "parameter", "at an ADCS reset also set the rate to omega_adcs"
                       " (default false: keep the filter's rate)", False)
         self.add_bool("hold_rate", "parameter", "propagate each sigma point's attitude with its rate at t"

@@ -3,6 +3,7 @@
 from pythonfmu import DefaultExperiment
 
 from lct_common.fmu_adapter import VectorSlave
+from lct_common.ranges import describe
 from plant_src.kernel import S_COUNT as _S_COUNT
 from plant_src.params import PlantParams
 
@@ -26,7 +27,9 @@ class CubeSatPlant(VectorSlave):
         self.description = (
             "6U CubeSat in a circular LEO: environment torques, wheels and magnetorquers, 1 Hz ADCS "
             "(Wahba SVD, Eq. 4 pointing / B-dot detumbling), "
-            "LCT IAM-20380 gyro and RM-3100 magnetometer at 200 Hz"
+            "LCT IAM-20380 gyro and RM-3100 magnetometer at 200 Hz. Any communication step in (0, 3600] s: "
+            "the plant's clock has 1 us resolution (a step's end is rounded to the nearest us, the rounding "
+            "carried to the next step); longer steps are refused"
         )
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=800.0, step_size=0.005)
         from plant_src.plant import OUTPUTS  # light: the kernels compile at the first call only
@@ -49,6 +52,8 @@ class CubeSatPlant(VectorSlave):
             m = meta[name]
             v = getattr(defaults, name)
             desc = f"{m['doc']}, {m['unit']}"
+            if m["valid"] is not None:  # checked by parameter_problems, through PlantParams.problems
+                desc = describe(desc, m["valid"])
             if m["kind"] == "int":
                 self.add_int(name, "parameter", desc, int(v))
                 self._params[name] = ("int", None)
@@ -75,6 +80,11 @@ class CubeSatPlant(VectorSlave):
                 kw[name] = float(self._r[slot])
         return PlantParams(**kw)
 
+    def parameter_problems(self) -> list[str]:
+        """Each parameter outside the valid range its ``PlantParams`` field declares, and the constraints
+        between them (``PlantParams.problems``)."""
+        return self._plant_params().problems()
+
     def start(self):
         from plant_src.plant import CubeSatPlant as Core
 
@@ -86,15 +96,17 @@ class CubeSatPlant(VectorSlave):
         self.adcs_count = self.core.adcs_count
 
     def step(self, t, h):
-        self.core.advance(h)
+        n = self.core.advance(h)
         self.adcs_count = self.core.adcs_count
-        self._ticks[h] = round(h * 1_000_000)  # a step size the core accepted
+        if n is not None:
+            self._ticks[h] = n  # a whole number of ticks the core accepted: the hot path below takes it
 
     def do_step(self, current_time, step_size):
         # The hot path, once a step size has been accepted by the checked path below: the plant
-        # has no inputs to check, so one step is the core's kernel call and the count.
-        n = None if self._failed else self._ticks.get(step_size)
-        if n is None:
+        # has no inputs to check, so one step is the core's kernel call and the count. A failed
+        # step leaves the core as it was (CubeSatPlant.advance_ticks).
+        n = self._ticks.get(step_size)
+        if n is None or not self._started:
             return super().do_step(current_time, step_size)
         core = self.core
         try:

@@ -111,18 +111,23 @@ def test_bad_step_size_and_error_state(samples):
     assert sl.do_step(DT, DT) is True
     assert sl.core.n_repairs == 1 and np.isfinite(sl.get_real(vout)).all()
 
-    # an exception inside the compiled step is logged, never raised, and puts the instance in the
-    # error state: every further step is refused (fmi2Reset makes a new instance: pythonfmu 0.7.0
-    # creates the slave anew, which lctsim check's reset check covers)
-    def broken(*args):
+    # an exception inside the compiled step is logged, never raised, and refuses that step only: the
+    # state is put back from the kernel's backup and the next step goes on as if it had not been tried
+    kernel = sl._fast[0]
+    before = (sl.core._st.copy(), sl.get_real(vout))
+
+    def broken(r, st, bk, *args):
+        bk[...] = st
+        st[...] = math.nan  # a half-made step
         raise ValueError("covariance not positive definite after repair")
 
     sl._fast = (broken, *sl._fast[1:])
     assert sl.do_step(2 * DT, DT) is False
-    assert sl._failed and sl._fast is None
-    assert any("ValueError in step" in m for m in sl.logged)
-    assert sl.do_step(3 * DT, DT) is False
-    assert any("error state" in m for m in sl.logged)
+    assert not sl._failed and any("ValueError in step" in m for m in sl.logged)
+    np.testing.assert_array_equal(sl.core._st, before[0])
+    assert sl.get_real(vout) == before[1]
+    sl._fast = (kernel, *sl._fast[1:])
+    assert sl.do_step(2 * DT, DT) is True
 
 
 def test_set_and_get_real_batched_and_scattered():

@@ -158,7 +158,8 @@ def test_bad_parameter_is_an_error_not_a_crash(unzipped):
     f.enterInitializationMode()
     f.setInteger([vr["control_mode"]], [7])
     f.exitInitializationMode()
-    assert any(s == 3 and "initialisation failed" in m and "control_mode" in m for s, m in messages), messages
+    assert any(s == 3 and "parameter control_mode = 7 is invalid; valid: one of 0, 1, 2" in m for s, m in messages), \
+        messages
     with pytest.raises(FMICallException, match="discard"):
         f.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.005)
     assert "control_mode" in messages[-1][1]
