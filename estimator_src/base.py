@@ -35,6 +35,12 @@ followed by their first indices."""
 # into ``bk`` (same shape) once the inputs have passed their check (:func:`fmu_save`), and puts it back when
 # the step would give a non-finite output (:func:`fmu_finish`); after an exception the adapter puts it back.
 
+MAX_STEP = 0.1
+"""Longest step an estimator takes, s (20 LCT samples). The estimators are discrete filters of the
+200 Hz samples, each held over its step: over a longer step a held sample describes nothing, and
+USQUESD's RK4 step of Euler's equations needs ``h |omega|`` well below its stability bound of 2.8
+(4.8 rad/s, the gyro gate, times 0.1 s is 0.48). A longer step is refused like a bad input."""
+
 # -- the sensors' physical range: a sample beyond it cannot come from the sensor -----------------------------
 GYRO_FULL_SCALE = 250.0 * math.pi / 180.0
 """IAM-20380 full-scale range, rad/s (+-250 deg/s; its 16-bit output saturates at 250.1 deg/s)."""
@@ -46,7 +52,10 @@ scale-factor error and for a saturated sample, which is a real if clipped measur
 GYRO_GATE = GATE_MARGIN * GYRO_FULL_SCALE
 """Largest accepted gyro component, rad/s (4.80 rad/s = 275 deg/s)."""
 MAGN_GATE = GATE_MARGIN * MAGN_FULL_SCALE
-"""Largest accepted magnetometer component, T (880 uT)."""
+"""Largest accepted magnetometer component, T (880 uT); the reference field ``b_ref`` is held to it too."""
+TORQUE_GATE = 1.0
+"""Largest accepted component of USQUESD's torque input, N.m: 500 times what the four wheels give
+(2 mN.m each), far beyond any disturbance of a 6U CubeSat (about 1e-7 N.m)."""
 
 
 @njit
@@ -65,10 +74,10 @@ def fmu_layout(idx: dict, runs, quats) -> np.ndarray:
 
 @njit
 def fmu_inputs_ok(r, lay, h, tol):
-    """The per-step check of an FMU step: ``h`` positive and finite, every input of the runs finite,
+    """The per-step check of an FMU step: ``h`` in ``(0, MAX_STEP]``, every input of the runs finite,
     every quaternion input of unit norm within ``tol``. Only says yes or no; on no, the adapter's
     slow path names the variable."""
-    if not (h > 0.0) or not math.isfinite(h):
+    if not (0.0 < h <= MAX_STEP):
         return False
     n_runs = lay[L_NRUNS]
     for k in range(n_runs):
@@ -184,6 +193,9 @@ class EstimatorCore:
     adapter a compiled step on its value array. This class's Python :meth:`step` is the reference
     they follow, and serves cores written in plain Python.
     """
+
+    max_step = MAX_STEP
+    """Longest step an FMU of the core takes, s."""
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0)):
         self.reset = bool(reset)

@@ -11,6 +11,10 @@ error beyond the hold itself, and the quaternion stays unit.
 Reset: at each ADCS update ``q_hat := q_adcs``; the propagation has no other state. With
 ``reset=False`` it propagates from ``q0`` for the whole run. ``omega_hat`` is the gyro rate in
 body axes (the rate used over the step).
+
+Rejected samples: a gyro sample with a component beyond ``estimator_src.base.GYRO_GATE`` (1.1 times
+the IAM-20380's 250 deg/s full scale) cannot come from the sensor; the step then holds the previous
+step's rate (the compiled step returns ``FMU_GATED`` so that the FMU logs a warning).
 """
 
 from __future__ import annotations

@@ -44,6 +44,15 @@ Robustness: ``P`` is symmetrised after every update; if a Cholesky factorisation
 replaced by its symmetric part with eigenvalues clipped at 1e-12 of the largest (see
 ``unscented.repair_spd``), the factorisation is retried, and the event is counted
 (``n_repairs``) and logged. Quaternions are renormalised at every fold and propagation.
+
+Rejected samples (a gate on the sensors' physical range, ``estimator_src.base.GYRO_GATE`` and
+``MAGN_GATE``: 1.1 times the IAM-20380's 250 deg/s and the RM-3100's 800 uT full scale, per axis): a
+gyro sample beyond it is replaced by the previous step's corrected rate, ``omega_L = R_LCT<-B
+omega_hat + beta``, and a magnetometer sample (or a reference field) beyond it skips the measurement
+update (counted with the degenerate ones in ``S_SKIPPED``). Such a sample cannot come from the sensor;
+one of 1e4 rad/s would otherwise throw the sigma points around the whole sphere. The FMU logs a
+warning; the next ADCS update resets the attitude as usual. A step that still ends with a non-finite
+state or output is refused by the FMU step and undone (``estimator_src.base.fmu_finish``).
 """
 
 from __future__ import annotations
@@ -128,7 +137,7 @@ def usque_advance(st, h, omega_L, b_magn_L, b_N):
     else:
         g0, g1, g2 = -omega_hat[0] + x[3], -omega_hat[1] + x[4], omega_hat[2] + x[5]
         status = FMU_GATED
-    magn_ok = in_range(b_magn_L, MAGN_GATE)
+    magn_ok = in_range(b_magn_L, MAGN_GATE) and in_range(b_N, MAGN_GATE)
     if not magn_ok:
         status = FMU_GATED
     # the magnetometer sample in body axes, R_LCT<-B = diag(-1, -1, 1) (Eq. 1)

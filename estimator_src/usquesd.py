@@ -55,7 +55,13 @@ it is the filter's own estimate, learnt from the gyro and the dynamics over many
 (useful when the ADCS sends a good rate).
 
 Robustness as in USQUE: symmetrised covariance, repair of a failed Cholesky factorisation
-(logged, counted in ``n_repairs``), unit quaternions.
+(logged, counted in ``n_repairs``), unit quaternions, and the same gate on the sensors' range
+(``estimator_src.base.GYRO_GATE``, ``MAGN_GATE``): a sample beyond it leaves the measurement (its
+three rows are dropped; with both sensors rejected the update is skipped; a reference field beyond it
+rejects the magnetometer rows), and a torque input beyond ``TORQUE_GATE`` (1 N.m per axis) is replaced
+by zero for the step. The rate is measured here,
+so without the gate one gyro sample of 1e4 rad/s would pull the rate estimate, and through Eq. 14 every
+sigma point, to values that end in NaN.
 """
 
 from __future__ import annotations
@@ -78,6 +84,7 @@ from estimator_src.base import (
     L_TORQUE,
     L_WADCS,
     MAGN_GATE,
+    TORQUE_GATE,
     EstimatorCore,
     fmu_finish,
     fmu_inputs_ok,
@@ -196,7 +203,7 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
     # a sample beyond its sensor's range (estimator_src.base.GYRO_GATE, MAGN_GATE) is rejected: its three
     # rows leave the measurement, which then has the other sensor's rows only (or is skipped)
     gyro_ok = in_range(omega_gyro_L, GYRO_GATE)
-    magn_ok = in_range(b_magn_L, MAGN_GATE)
+    magn_ok = in_range(b_magn_L, MAGN_GATE) and in_range(b_N, MAGN_GATE)
     status = 0 if gyro_ok and magn_ok else FMU_GATED
     if gyro_ok and magn_ok:
         updated = measurement_update_ws(chi, x, p, zs, z, r_diag, W_SIGMA, wk)
@@ -231,7 +238,11 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate rate (Eq. 14) and attitude of every sigma point with its own rate --------
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
-    m0, m1, m2 = torque_B[0], torque_B[1], torque_B[2]
+    if in_range(torque_B, TORQUE_GATE):
+        m0, m1, m2 = torque_B[0], torque_B[1], torque_B[2]
+    else:  # a torque no actuator of the satellite can give is rejected: the step is torque-free
+        m0, m1, m2 = 0.0, 0.0, 0.0
+        status = FMU_GATED
     for k in range(N_SIGMA):
         w0, w1, w2 = chi[k, 3], chi[k, 4], chi[k, 5]
         mid0, mid1, mid2, e0, e1, e2 = rk4_rate_t(w0, w1, w2, ix, iy, iz, m0, m1, m2, h)

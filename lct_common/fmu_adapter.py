@@ -258,6 +258,9 @@ class VectorSlave(Fmi2Slave):
             return "fmi2DoStep before initialisation ended (fmi2ExitInitializationMode)"
         if not (step_size > 0.0) or not math.isfinite(step_size):
             return f"communication step size must be positive and finite, got {step_size!r}"
+        longest = getattr(getattr(self, "core", None), "max_step", math.inf)
+        if step_size > longest:
+            return f"communication step size {step_size!r} s exceeds the longest this FMU takes, {longest:g} s"
         return self._validate_inputs()
 
     def snapshot(self):

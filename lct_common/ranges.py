@@ -92,7 +92,7 @@ class Quaternion:
         q = np.asarray(value, dtype=float)
         if q.shape != (4,) or not np.isfinite(q).all():
             return f"{q.tolist()!r} (not finite)"
-        n = math.sqrt(float(q @ q))
+        n = math.hypot(*q.tolist())  # no overflow for huge components
         if not self.min_norm <= n <= self.max_norm:
             return f"{q.tolist()!r} (norm {n:.9g})"
         return None

@@ -129,7 +129,7 @@ class PlantParams:
         valid=Interval(JD_1900, JD_2030),
     )
     igrf_dt: float = _p(
-        10.0, "s", "time step of the IGRF grid along the orbit (cubic interpolation)", valid=Interval(0.1, 600.0)
+        10.0, "s", "time step of the IGRF grid along the orbit (cubic interpolation)", valid=Interval(1.0, 600.0)
     )
 
     # -- reaction wheels: 4 in a pyramid; part class: 6U CubeSat wheel, 20 mN.m.s / 2 mN.m ----------

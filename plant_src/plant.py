@@ -114,6 +114,9 @@ class CubeSatPlant:
     ``t`` (s); ``advance(h)`` moves to ``t + h``.
     """
 
+    max_step = MAX_STEP
+    """Longest communication step, s."""
+
     def __init__(self, params: PlantParams | None = None, **overrides):
         p = params if params is not None else PlantParams()
         if overrides:

@@ -11,23 +11,14 @@ import math
 import numpy as np
 import pytest
 
-from estimator_src.synthetic import piecewise_rate_truth, sensors
 from lct_common.fmu_adapter import VectorSlave
 
 DT = 0.005
 N = 600
+"""Step and number of steps of the ``samples`` fixture (conftest.py)."""
 MODS = {"EstimatorDiscretization": "estimator_discretization_fmu", "EstimatorPropagation": "estimator_propagation_fmu",
         "EstimatorExtrapolation": "estimator_extrapolation_fmu",
         "EstimatorUsque": "estimator_usque_fmu", "EstimatorUsquesd": "estimator_usquesd_fmu"}
-
-
-@pytest.fixture(scope="module")
-def samples():
-    t = np.arange(N + 1) * DT
-    w = np.stack([0.1 * np.sin(0.7 * t), 0.05 + 0.02 * t, -0.08 * np.cos(0.3 * t)], axis=1)
-    truth = piecewise_rate_truth(N * DT, DT, w, q0=[0.1, -0.2, 0.3, 0.927])
-    # ADCS updates every 0.5 s, so that 600 steps see several
-    return sensors(truth, np.random.default_rng(5), sigma_gyro=2.5e-3, sigma_magn=2e-8, adcs_period=0.5)
 
 
 def new_slave(name, **params):
