@@ -318,7 +318,7 @@ class VectorSlave(Fmi2Slave):
                 return f"input {label} is not finite ({float(vals[bad])!r})"
         for name, view in self._quat_inputs:
             q = r[view]
-            nq = math.sqrt(float(q @ q))
+            nq = math.hypot(*q.tolist())  # no overflow for huge components
             if not abs(nq - 1.0) <= QUAT_NORM_TOL:
                 return f"input {name} is not a unit quaternion (norm {nq:.9g})"
         return None

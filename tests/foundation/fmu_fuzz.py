@@ -33,7 +33,9 @@ import queue
 import re
 import subprocess
 import sys
+import tempfile
 import threading
+import time
 import zlib
 from dataclasses import dataclass, field
 
@@ -174,7 +176,7 @@ def _case(fz: _Fmu, ctrl, i: int) -> dict:
     import numpy as np
 
     rng = np.random.default_rng([SEED, i, zlib.crc32(fz.md.coSimulation.modelIdentifier.encode())])
-    kinds = ("input", "step", "param") if fz.inputs else ("step", "param")
+    kinds = tuple(k for k, present in (("input", fz.inputs), ("step", True), ("param", fz.params)) if present)
     kind = kinds[i % len(kinds)]
     res = {"case": i, "kind": kind, "what": "", "problems": [], "statuses": {}}
     prob = res["problems"]
@@ -278,8 +280,13 @@ def _child(fmu_path: str, unzipdir: str, first: int, last: int) -> None:
     fz = _Fmu(fmu_path, unzipdir)
     ctrl = _control(fz)
     anchor = _Run(fz, "anchor")  # keeps the FMU's library loaded for the whole child
+    crash_at, hang_at = (int(os.environ.get(v, "-1")) for v in ("LCT_FUZZ_CRASH_AT", "LCT_FUZZ_HANG_AT"))
     for i in range(first, last):
         print(json.dumps({"start": i}), flush=True)
+        if i == crash_at:  # the fuzzer's own test: a child that dies in a case
+            os.abort()
+        if i == hang_at:  # ... or hangs
+            time.sleep(3600)
         print(json.dumps(_case(fz, ctrl, i)), flush=True)
     anchor.free()
     sys.stdout.flush()
@@ -317,8 +324,6 @@ def _reader(proc, q):
 
 def run(fmu_path, n_cases: int, unzipdir=None, workers: int = 2, per_child: int = CASES_PER_CHILD) -> Report:
     """Fuzz one FMU with cases ``0 .. n_cases - 1`` in up to ``workers`` child processes at a time."""
-    import time
-
     from fmpy import extract, read_model_description
 
     t0 = time.perf_counter()
@@ -329,11 +334,13 @@ def run(fmu_path, n_cases: int, unzipdir=None, workers: int = 2, per_child: int 
     active = []
 
     def launch(a, b):
+        err = tempfile.TemporaryFile("w+")  # a file, not a pipe: a child that writes much never blocks
         proc = subprocess.Popen([sys.executable, __file__, "--child", str(fmu_path), unzipdir, str(a), str(b)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                stdout=subprocess.PIPE, stderr=err, text=True)
         q = queue.Queue()
         threading.Thread(target=_reader, args=(proc, q), daemon=True).start()
-        return {"proc": proc, "q": q, "range": (a, b), "current": None, "done": a - 1, "last": time.monotonic()}
+        return {"proc": proc, "q": q, "err": err, "range": (a, b), "current": None, "done": a - 1,
+                "last": time.monotonic()}
 
     while todo or active:
         while todo and len(active) < workers:
@@ -357,7 +364,8 @@ def run(fmu_path, n_cases: int, unzipdir=None, workers: int = 2, per_child: int 
                 code = ch["proc"].wait()
                 active.remove(ch)
                 if ch["done"] + 1 < ch["range"][1]:  # it died before the end of its cases
-                    rep.crashes.append((ch["current"], code, ch["proc"].stderr.read()[-2000:]))
+                    ch["err"].seek(0)
+                    rep.crashes.append((ch["current"], code, ch["err"].read()[-2000:]))
                     rep.cases += 1
                     nxt = (ch["current"] if ch["current"] is not None else ch["done"]) + 1
                     if nxt < ch["range"][1]:
