@@ -31,9 +31,11 @@ none), q_hat, omega_hat, the diagnostics (-1: none), their number, then the numb
 check for finiteness followed by the runs (start, stop), then the number of unit-quaternion inputs
 followed by their first indices."""
 # Its return codes (lct_common.kernel_status): 0 a plain step; FMU_REPAIRED, FMU_GATED a step with something
-# to log; FMU_BAD_INPUT, FMU_NONFINITE - k a refused step that changed nothing. An FMU step saves the state
-# into ``bk`` (same shape) once the inputs have passed their check (:func:`fmu_save`), and puts it back when
-# the step would give a non-finite output (:func:`fmu_finish`); after an exception the adapter puts it back.
+# to log; FMU_BAD_INPUT, FMU_NONFINITE - k a refused step that changed nothing. ``state`` is the core's state
+# buffer followed by as much room for its backup (:func:`fmu_split`; one argument, so the call costs no
+# more than before): an FMU step saves the state there once the inputs have passed their check
+# (:func:`fmu_save`), and puts it back when the step would give a non-finite output (:func:`fmu_finish`);
+# after an exception the adapter puts it back.
 
 MAX_STEP = 0.1
 """Longest step an estimator takes, s (20 LCT samples). The estimators are discrete filters of the
@@ -91,6 +93,13 @@ def fmu_inputs_ok(r, lay, h, tol):
         if not abs(nq - 1.0) <= tol:
             return False
     return True
+
+
+@njit(inline="always")
+def fmu_split(full):
+    """``(state, backup)``: the two halves of an FMU step's ``state`` argument (along its first axis)."""
+    n = full.shape[0] // 2
+    return full[:n], full[n:]
 
 
 @njit
@@ -220,8 +229,9 @@ class EstimatorCore:
         self.advance(h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B)
 
     def fmu_kernel(self):
-        """``(kernel, state)`` of a compiled FMU step (see ``fmu_layout``), or None: the adapter then
-        calls :meth:`step` with views of its value array."""
+        """``(kernel, state)`` of a compiled FMU step (see ``fmu_layout``; ``state``: the state buffer and
+        the room for its backup, :func:`fmu_split`), or None: the adapter then calls :meth:`step` with views
+        of its value array."""
         return None
 
     fmu_layout = staticmethod(fmu_layout)
@@ -255,7 +265,9 @@ class SimpleState:
     """Length of the buffer (a core may keep more state after the shared slots)."""
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0)):
-        self._st = np.zeros(self._ST_SIZE)
+        # the state and, after it, the backup an FMU step keeps of it (estimator_src.base.fmu_split)
+        self._full = np.zeros(2 * self._ST_SIZE)
+        self._st = self._full[:self._ST_SIZE]
         super().__init__(reset, q0)
 
     @property

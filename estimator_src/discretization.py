@@ -23,6 +23,7 @@ from estimator_src.base import (
     fmu_finish,
     fmu_inputs_ok,
     fmu_save,
+    fmu_split,
     update_due,
 )
 from lct_common.jit import njit
@@ -40,11 +41,12 @@ def discretization_step(st, q_adcs, omega_adcs, count):
 
 
 @njit
-def discretization_fmu_step(r, st, bk, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``bk``: the state's
-    backup)."""
+def discretization_fmu_step(r, state, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
+    state and its backup, ``fmu_split``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    st, bk = fmu_split(state)
     fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
     discretization_step(st, r[qa:qa + 4], r[wa:wa + 3], count)
@@ -66,4 +68,4 @@ class Discretization(SimpleState, EstimatorCore):
             discretization_step(st, q_adcs, omega_adcs, int(adcs_count))
 
     def fmu_kernel(self):
-        return discretization_fmu_step, self._st
+        return discretization_fmu_step, self._full

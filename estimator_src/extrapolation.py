@@ -44,6 +44,7 @@ from estimator_src.base import (
     fmu_finish,
     fmu_inputs_ok,
     fmu_save,
+    fmu_split,
     update_due,
 )
 from lct_common.attitude import quat_from_rotvec, quat_mult, quat_mult_t, quat_normalize, rotvec_quat_t
@@ -146,11 +147,12 @@ def extrapolation_advance(st, h):
 
 
 @njit
-def extrapolation_fmu_step(r, st, bk, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``bk``: the state's
-    backup)."""
+def extrapolation_fmu_step(r, state, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
+    state and its backup, ``fmu_split``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    st, bk = fmu_split(state)
     fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
     extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count)
@@ -210,5 +212,5 @@ class Extrapolation(SimpleState, EstimatorCore):
         extrapolation_advance(self._st, h)
 
     def fmu_kernel(self):
-        return extrapolation_fmu_step, self._st
+        return extrapolation_fmu_step, self._full
 

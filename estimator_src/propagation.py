@@ -34,6 +34,7 @@ from estimator_src.base import (
     fmu_finish,
     fmu_inputs_ok,
     fmu_save,
+    fmu_split,
     in_range,
     update_due,
 )
@@ -75,11 +76,12 @@ def propagation_step(st, h, omega_gyro_L, q_adcs, count):
 
 
 @njit
-def propagation_fmu_step(r, st, bk, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``bk``: the state's
-    backup)."""
+def propagation_fmu_step(r, state, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
+    state and its backup, ``fmu_split``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    st, bk = fmu_split(state)
     fmu_save(st, bk)
     g, qa = lay[L_GYRO], lay[L_QADCS]
     status = propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count)
@@ -100,4 +102,4 @@ class Propagation(SimpleState, EstimatorCore):
         self.q_hat = propagate_gyro(self.q_hat.copy(), np.asarray(omega_gyro_L, dtype=float), h, self.omega_hat)
 
     def fmu_kernel(self):
-        return propagation_fmu_step, self._st
+        return propagation_fmu_step, self._full

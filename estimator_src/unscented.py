@@ -348,7 +348,9 @@ class FilterState:
     _N_DIAG = 6
 
     def _init_state(self):
-        self._st = np.zeros((ST_ROWS, ST_COLS))
+        # the state and, below it, the backup an FMU step keeps of it (estimator_src.base.fmu_split)
+        self._full = np.zeros((2 * ST_ROWS, ST_COLS))
+        self._st = self._full[:ST_ROWS]
         self._v = state_views(self._st)
 
     def _view_prop(name):  # noqa: N805 - a helper run at class creation

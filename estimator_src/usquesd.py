@@ -90,6 +90,7 @@ from estimator_src.base import (
     fmu_inputs_ok,
     fmu_refuse,
     fmu_save,
+    fmu_split,
     in_range,
     update_taken,
 )
@@ -303,12 +304,13 @@ def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, 
 
 
 @njit
-def usquesd_fmu_step(r, st, bk, lay, count, h, tol):
+def usquesd_fmu_step(r, state, lay, count, h, tol):
     """A whole FMU step on the FMU's value array ``r`` (``estimator_src.base.fmu_layout``): check the
-    inputs (``FMU_BAD_INPUT``, nothing changed), save the state into ``bk``, :func:`usquesd_step`, outputs
+    inputs (``FMU_BAD_INPUT``, nothing changed), save the state (``fmu_split``), :func:`usquesd_step`, outputs
     into ``r`` if they and the filter state are finite (else the state back: ``FMU_NONFINITE - k``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    st, bk = fmu_split(state)
     fmu_save(st, bk)
     g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], lay[L_TORQUE]
     status = usquesd_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
@@ -393,7 +395,7 @@ class Usquesd(FilterState, EstimatorCore):
         self._log_repairs(log, "USQUESD")
 
     def fmu_kernel(self):
-        return usquesd_fmu_step, self._st
+        return usquesd_fmu_step, self._full
 
     def fmu_status(self, status):
         if status == FMU_REPAIRED:

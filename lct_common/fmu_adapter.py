@@ -18,11 +18,15 @@ What the base class does for every FMU:
 - outputs are declared ``initial="exact"`` so that the model description validates
   (``shared/NOTES.md``);
 - before each step the Real inputs are checked for NaN/inf, ``q_adcs`` (if declared) for a
-  unit norm, and the step size for being positive; a failure, or any exception inside the
-  core, refuses the step (fmi2Discard, pythonfmu's only non-fatal failure status) with an
-  error-level log message that names the variable (or the exception) and the simulation time,
-  never as a crash of the host; a bad parameter is logged at initialisation and refuses every
-  step (no exception ever reaches pythonfmu: see ``exit_initialization_mode``);
+  unit norm, and the step size for being positive and at most the core's ``max_step``; after it
+  the Real outputs for being finite. A failure, or any exception inside the core, refuses the
+  step (fmi2Discard, pythonfmu's only non-fatal failure status) with an error-level log message
+  that names the variable, the output (or the exception) and the simulation time, never as a
+  crash of the host, and leaves the instance exactly as before the step (:meth:`snapshot`,
+  :meth:`restore`; the compiled steps keep their own backup): the next step goes on normally;
+- every parameter declared with a ``valid`` rule (``lct_common.ranges``) is checked when
+  initialisation ends; a bad one is logged with its name and range, ``exit_initialization_mode``
+  returns False and every step is refused (no exception ever reaches pythonfmu);
 - ``fmi2Reset`` needs nothing here: pythonfmu 0.7.0 answers it by creating the slave anew (its
   wrapper never calls a Python ``reset``), so start values and core come back with the new
   instance (``lctsim check`` tests it);
@@ -198,7 +202,10 @@ class VectorSlave(Fmi2Slave):
         step is refused with it.
         """
         self._started = False
-        problems = self.parameter_problems()
+        try:
+            problems = self.parameter_problems()
+        except Exception as exc:  # a check that cannot even read a value: still no exception into pythonfmu
+            problems = [f"the parameters could not be checked: {type(exc).__name__}: {exc}"]
         if problems:
             for msg in problems:
                 self._error(msg)
@@ -506,20 +513,23 @@ class EstimatorSlave(VectorSlave):
                    "diag": diag.start if diag is not None else -1,
                    "ndiag": diag.stop - diag.start if diag is not None else 0}
             lay = self.core.fmu_layout(idx, runs, quats)
-            self._fast = (kernel, r, state, np.empty_like(state), lay)
+            self._fast = (kernel, r, state, lay)
 
     _fast = None
-    """``(kernel, value array, core state, its backup, layout)`` of the compiled FMU step, or None."""
+    """``(kernel, value array, core state and room for its backup, layout)`` of the compiled FMU step, or
+    None."""
 
     def do_step(self, current_time, step_size):
         fast = self._fast
         if fast is not None and self._started:
-            kernel, r, state, backup, lay = fast
+            kernel, r, state, lay = fast
             try:
-                status = kernel(r, state, backup, lay, self.adcs_count, step_size, QUAT_NORM_TOL)
+                status = kernel(r, state, lay, self.adcs_count, step_size, QUAT_NORM_TOL)
             except Exception as exc:
-                # the kernel saved the state in ``backup`` once the inputs had passed their check
-                state[...] = backup
+                # the kernel saved the state in the second half of ``state`` once the inputs had passed
+                # their check (estimator_src.base.fmu_split): put it back
+                n = state.shape[0] // 2
+                state[:n] = state[n:]
                 return self._step_failed(exc, current_time)
             if status == 0:
                 return True

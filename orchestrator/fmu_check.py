@@ -10,9 +10,10 @@ Five checks, each on fresh instances loaded through fmpy's ``FMU2Slave``:
 4. ``reset``: after ``fmi2Reset`` and a new initialisation the outputs equal a new instance's,
    and stepping again gives the same trajectory;
 5. ``bad_input``: NaN and infinite Real inputs, a non-unit and a zero ``q_adcs`` (where the FMU
-   has it), and a zero and a negative step size each make ``fmi2DoStep`` fail (status discard
-   or error; pythonfmu reports a rejected step as fmi2Discard) with a log message naming the
-   variable, and the instance can still be freed.
+   has it), and a zero, a negative and a huge (1e308 s) step size each make ``fmi2DoStep`` fail
+   (status discard or error; pythonfmu reports a rejected step as fmi2Discard) with a log message
+   naming the variable; the next step with good inputs is accepted (a refused step leaves no error
+   state), and the instance can still be freed.
 
 The process that runs the checks can be killed by a crashing FMU; :func:`check_isolated` runs
 them in a child process with a time limit, so a crash or a hang becomes a failed check.
@@ -267,6 +268,7 @@ def _bad_cases(hx: _Harness):
         cases.append(("q_adcs zero", {f"q_adcs[{i}]": 0.0 for i in range(1, 5)}, hx.h, "q_adcs"))
     cases.append(("step size 0", {}, 0.0, "step size"))
     cases.append(("step size -h", {}, -hx.h, "step size"))
+    cases.append(("step size 1e308", {}, 1e308, "step size"))
     return cases
 
 
@@ -295,13 +297,18 @@ def check_bad_input(hx: _Harness) -> CheckResult:
             if not any(expect in m for m in errors):
                 inst.free()
                 return CheckResult("bad_input", False, f"{label}: no error log naming '{expect}' (log: {errors})")
+            try:
+                hx.drive(inst, 1)  # good inputs again: a refused step must not have left an error state
+            except FMICallException as exc:
+                inst.free()
+                return CheckResult("bad_input", False, f"{label}: the next good step failed too ({exc})")
             details.append(f"{label} -> {status.split('status')[-1].strip(' .')}")
         except Exception as exc:
             inst.free()
             return CheckResult("bad_input", False, f"{label}: {exc}")
         inst.free()
     return CheckResult("bad_input", True, "; ".join(details) + "; each logged with the variable named, "
-                       "instance freed")
+                       "the next good step accepted, instance freed")
 
 
 def _last(inst):

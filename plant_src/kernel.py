@@ -137,8 +137,8 @@ N_OUT = 59
 N_RND_LCT = 6
 N_RND_ADCS = 22
 N_BACKUP = N_FS + N_IST + N_OUT
-"""Length of the backup :func:`advance` keeps of ``fs``, ``ist`` and ``out`` (ticks stay exact in float64
-up to 2^53 us, 285 years)."""
+"""Length of the backup :func:`advance` keeps of ``fs``, ``ist`` and ``out`` behind the state in ``fs``,
+whose full length is ``N_FS + N_BACKUP`` (ticks stay exact in float64 up to 2^53 us, 285 years)."""
 
 
 @njit
@@ -249,14 +249,15 @@ def _slow_torques(x, pf, surfaces, r_n, v_n, sun_n, eclipse, out, scr):
 
 
 @njit
-def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out, bk):
+def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
     """Advance the plant from tick ``ist[S_T]`` to tick ``t1`` and write the outputs at ``t1``; return 0.
 
-    ``fs``: packed float state (FS_*), ``fc``: packed constants (C_*), ``pf``/``pi``: parameters. If an
-    output at ``t1`` (or the state) would not be finite, ``fs``, ``ist`` and ``out`` are put back as they
-    were from the backup ``bk`` (:data:`N_BACKUP` values) and ``1 + k`` is returned, ``k`` the first
-    non-finite output slot (``N_OUT``: the state).
+    ``fs``: packed float state (FS_*), then room for the backup (:data:`N_BACKUP`); ``fc``: packed
+    constants (C_*), ``pf``/``pi``: parameters. If an output at ``t1`` (or the state) would not be
+    finite, ``fs``, ``ist`` and ``out`` are put back as they were and ``1 + k`` is returned, ``k`` the
+    first non-finite output slot (``N_OUT``: the state).
     """
+    bk = fs[N_FS:]
     _save(fs, ist, out, bk)
     status = _advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out)
     if status != 0:

@@ -181,16 +181,16 @@ class PlantParams:
         math.radians(0.1),
         "rad",
         "fine sun sensor noise, 1 sigma per axis (CubeSat fine sun sensor class, ~0.1 deg)",
-        valid=non_negative(1.0),
+        valid=positive(1.0),
     )
     adcs_mag_sigma: float = _p(
-        50e-9, "T", "ADCS magnetometer noise, 1 sigma per axis (CubeSat MEMS/AMR class)", valid=non_negative(1e-3)
+        50e-9, "T", "ADCS magnetometer noise, 1 sigma per axis (CubeSat MEMS/AMR class)", valid=positive(1e-3)
     )
     horizon_sigma: float = _p(
         math.radians(0.2),
         "rad",
         "horizon (IR Earth) sensor nadir noise, 1 sigma per axis (CubeSat horizon sensor class, ~0.2 deg)",
-        valid=non_negative(1.0),
+        valid=positive(1.0),
     )
     horizon_fov: float = _p(
         math.radians(60.0), "rad", "horizon sensor field half-angle about +Z_B", valid=Interval(0.0, math.pi)
@@ -199,7 +199,7 @@ class PlantParams:
         30.0 / 3600.0 * math.pi / 180.0,
         "rad",
         "star tracker noise per star direction, 1 sigma per axis (nano star tracker class, 10..30 arcsec)",
-        valid=non_negative(0.1),
+        valid=positive(0.1),
     )
     star_sep: float = _p(
         math.radians(8.0),
@@ -305,8 +305,9 @@ class PlantParams:
 
     def problems(self) -> list[str]:
         """Every parameter outside its valid range (the ``valid`` rule of its field), then the
-        constraints between parameters, each as one message naming the parameter and its range;
-        empty when the set is valid."""
+        constraints between parameters (periods in whole microseconds, the ADCS period a multiple of
+        the LCT period, whole-microsecond substeps, reflectivities), each as one message naming the
+        parameter and its range; empty when the set is valid."""
         out = []
         for f in fields(self):
             rule = f.metadata["valid"]
@@ -316,6 +317,26 @@ class PlantParams:
                     out.append(msg)
         if out:
             return out
+        ticks = {}
+        for name in ("lct_period", "adcs_period"):
+            v = getattr(self, name) * 1e6
+            if abs(v - round(v)) > 1e-6 * max(1.0, v):
+                out.append(
+                    f"parameter {name} = {getattr(self, name)!r} is invalid; valid: a whole number of microseconds"
+                )
+            ticks[name] = round(v)
+        if out:
+            return out
+        if ticks["adcs_period"] % ticks["lct_period"]:
+            out.append(
+                f"parameter adcs_period = {self.adcs_period!r} is invalid; valid: a whole multiple of"
+                f" lct_period = {self.lct_period!r} s"
+            )
+        if ticks["lct_period"] % int(self.n_substeps):
+            out.append(
+                f"parameter n_substeps = {self.n_substeps!r} is invalid; valid: a divisor of lct_period"
+                f" in microseconds ({ticks['lct_period']})"
+            )
         for a, b in (("panel_cs", "panel_cd"), ("bus_cs", "bus_cd")):
             if getattr(self, a) + getattr(self, b) > 1.0:
                 out.append(

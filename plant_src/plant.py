@@ -196,7 +196,7 @@ class CubeSatPlant:
         self.rnd_lct = self._gen_lct.standard_normal((_BLOCK_LCT, K.N_RND_LCT))
         self.rnd_adcs = self._gen_adcs.standard_normal((_BLOCK_ADCS, K.N_RND_ADCS))
 
-        self.fs = np.zeros(K.N_FS)
+        self.fs = np.zeros(K.N_FS + K.N_BACKUP)  # the state, then the kernel's backup of it
         self.x = self.fs[K.FS_X : K.FS_X + 11]
         self.aux = self.fs[K.FS_AUX : K.FS_AUX + K.N_AUX]
         self.xg = self.fs[K.FS_XG : K.FS_XG + 12].reshape(3, 4)
@@ -258,7 +258,6 @@ class CubeSatPlant:
         )
         self._tick = 0
         self._lim = 0
-        self._bk = np.empty(K.N_BACKUP)
         self._igrf_values = self.igrf.values
         self._prepare(0)
 
@@ -348,7 +347,6 @@ class CubeSatPlant:
             self.rnd_lct,
             self.rnd_adcs,
             self.out,
-            self._bk,
         )
         if bad:
             raise FloatingPointError(self._nonfinite(bad))
@@ -377,7 +375,7 @@ class CubeSatPlant:
                 if t >= self._lim:
                     self._prepare(t)
                 bad = K.advance(t, self.fs, self.fc, self.pf, self.pi, self.ist, self._igrf_values, self.rnd_lct,
-                                self.rnd_adcs, self.out, self._bk)
+                                self.rnd_adcs, self.out)
                 if bad:
                     raise FloatingPointError(self._nonfinite(bad))
                 self._tick = t

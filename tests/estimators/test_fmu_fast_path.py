@@ -107,9 +107,10 @@ def test_bad_step_size_and_error_state(samples):
     kernel = sl._fast[0]
     before = (sl.core._st.copy(), sl.get_real(vout))
 
-    def broken(r, st, bk, *args):
-        bk[...] = st
-        st[...] = math.nan  # a half-made step
+    def broken(r, state, *args):
+        n = state.shape[0] // 2
+        state[n:] = state[:n]  # the backup, as the compiled steps make it
+        state[:n] = math.nan  # a half-made step
         raise ValueError("covariance not positive definite after repair")
 
     sl._fast = (broken, *sl._fast[1:])

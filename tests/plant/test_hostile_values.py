@@ -8,6 +8,7 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
+from plant_src import kernel as K
 from plant_src.fmu.cubesat_plant_fmu import CubeSatPlant as PlantSlave
 from plant_src.params import PlantParams
 from plant_src.plant import CubeSatPlant
@@ -69,7 +70,8 @@ def test_the_defaults_and_the_ends_of_every_range_are_accepted():
             if name == "q0":
                 continue
             p = with_value(name, i, end)
-            assert [m for m in p.problems() if f"parameter {name} " in m] == [], (name, end)
+            # (a period at an end of its range may still break a constraint between periods)
+            assert [m for m in p.problems() if m.endswith(f"valid: {rule}")] == [], (name, end)
 
 
 def new_plant(**params):
@@ -148,9 +150,33 @@ def test_a_step_that_would_give_a_non_finite_output_is_refused_and_undone():
     assert sl.do_step(0.0, H)
     core = sl.core
     core.x[4] = np.finfo(float).max  # a rate no valid parameter leads to
-    fs, ist, before = core.fs.copy(), core.ist.copy(), outputs(sl)
+    n_fs = K.N_FS  # (the kernel keeps its backup behind the state)
+    fs, ist, before = core.fs[:n_fs].copy(), core.ist.copy(), outputs(sl)
     assert sl.do_step(H, H) is False
     assert "non-finite" in sl.logged[-1] and "as it was before the step" in sl.logged[-1]
-    np.testing.assert_array_equal(core.fs, fs)
+    np.testing.assert_array_equal(core.fs[:n_fs], fs)
     np.testing.assert_array_equal(core.ist, ist)
     assert outputs(sl) == before
+
+
+def test_no_bad_value_fails_later_or_unnamed():
+    """Hundreds of hostile values, one parameter at a time: each is either refused with a message naming
+    that parameter and its range, or accepted, and then the plant builds and steps a second with finite
+    outputs (no later LinAlgError, math domain error or date error naming no parameter)."""
+    cases = [(name, i, v) for name, i in real_elements() for v in (math.nan, -math.inf, -1.0, 0.0, 1e308)]
+    cases += [(f.name, None, v) for f in fields(PlantParams) if f.metadata["kind"] == "int"
+              for v in (-1, 3, 99, 2**40)]
+    assert len(cases) >= 300
+    named = accepted = 0
+    for name, i, value in cases:
+        p = with_value(name, i, value)
+        problems = p.problems()
+        if problems:
+            assert any(m.startswith(f"parameter {name} = ") and "; valid: " in m for m in problems), (name, problems)
+            named += 1
+            continue
+        plant = CubeSatPlant(p)  # must not raise: the value was valid
+        plant.advance(1.0)
+        assert np.isfinite(plant.out).all(), (name, i, value)
+        accepted += 1
+    print(f"{len(cases)} hostile values: {named} refused naming the parameter, {accepted} valid and run")
