@@ -81,6 +81,11 @@ class CubeSatPlant(VectorSlave):
             if self.fail_mode == 2 and 0.0 <= fail_at <= t:
                 r[self.v_gyro][1] = np.nan
 
+    def _nonfinite_output(self):
+        # fail_mode 2 emits a NaN gyro sample on purpose, to test the estimators' input checks: let it
+        # pass the adapter's check of the outputs
+        return None
+
     def step(self, t, h):
         fail_at = self._r[self.v_fail_at]
         if self.fail_mode == 1 and 0.0 <= fail_at <= t:
