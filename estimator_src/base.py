@@ -34,7 +34,7 @@ followed by their first indices."""
 # to log; FMU_BAD_INPUT, FMU_NONFINITE - k a refused step that changed nothing. ``state`` is the core's state
 # buffer followed by as much room for its backup (:func:`fmu_split`; one argument, so the call costs no
 # more than before): an FMU step saves the state there once the inputs have passed their check
-# (:func:`fmu_save`), and puts it back when the step would give a non-finite output (:func:`fmu_finish`);
+# (:func:`fmu_save`), and puts it back when the step would give a non-finite output (:func:`fmu_undo`);
 # after an exception the adapter puts it back.
 
 MAX_STEP = 0.1
@@ -104,55 +104,64 @@ def fmu_split(full):
 
 @njit
 def fmu_save(st, bk):
-    """The state ``st`` into its backup ``bk`` (same shape), before an FMU step changes it."""
-    bk[...] = st
+    """The state ``st`` of a simple core into its backup ``bk`` (same length), before an FMU step changes it
+    (explicit loops: cheaper than an array assignment for a few values)."""
+    for i in range(st.shape[0]):
+        bk[i] = st[i]
 
 
 @njit
-def _first_nonfinite(v, n):
-    for i in range(n):
-        if not math.isfinite(v[i]):
+def fmu_restore(st, bk):
+    """The state ``st`` of a simple core back from its backup ``bk``."""
+    for i in range(st.shape[0]):
+        st[i] = bk[i]
+
+
+@njit
+def fmu_first_nonfinite(lay, q_hat, omega_hat, diag):
+    """The slot of the first non-finite output (q_hat, omega_hat, then the diagnostics), or -1."""
+    for i in range(4):
+        if not math.isfinite(q_hat[i]):
             return i
+    for i in range(3):
+        if not math.isfinite(omega_hat[i]):
+            return 4 + i
+    for i in range(lay[L_NDIAG]):
+        if not math.isfinite(diag[i]):
+            return 7 + i
     return -1
 
 
 @njit
-def fmu_finish(r, st, bk, lay, q_hat, omega_hat, diag, status):
-    """The end of an FMU step: if ``q_hat``, ``omega_hat`` and the first ``lay[L_NDIAG]`` values of ``diag``
-    are finite, write them into ``r`` and return ``status``; else put the state back from ``bk``, leave
-    ``r`` alone and return ``FMU_NONFINITE - k`` (``k``: the first non-finite output slot)."""
-    k = _first_nonfinite(q_hat, 4)
-    if k < 0:
-        k = _first_nonfinite(omega_hat, 3)
-        k = k + 4 if k >= 0 else -1
-    if k < 0:
-        k = _first_nonfinite(diag, lay[L_NDIAG])
-        k = k + 7 if k >= 0 else -1
-    if k >= 0:
-        return fmu_refuse(st, bk, k)
+def fmu_undo(r, st, bk, lay, q_hat, omega_hat, diag):
+    """The refusal of a simple core's FMU step after :func:`fmu_write_outputs` found a non-finite output
+    (``q_hat``, ``omega_hat``, ``diag``: views of the state ``st``): the state back from ``bk``, the
+    outputs as they were, and ``FMU_NONFINITE - k`` (``k``: the first non-finite output slot). Kept out of
+    the kernels' usual path: a call with many array arguments costs more than the step of a simple core."""
+    k = fmu_first_nonfinite(lay, q_hat, omega_hat, diag)
+    fmu_restore(st, bk)
     fmu_write_outputs(r, lay, q_hat, omega_hat, diag)
-    return status
-
-
-@njit
-def fmu_refuse(st, bk, k):
-    """Put the state back from ``bk`` and return the code of a refused step (``FMU_NONFINITE - k``)."""
-    st[...] = bk
     return FMU_NONFINITE - k
 
 
 @njit
 def fmu_write_outputs(r, lay, q_hat, omega_hat, diag):
-    """``q_hat``, ``omega_hat`` and the first ``lay[L_NDIAG]`` values of ``diag`` into ``r``."""
+    """``q_hat``, ``omega_hat`` and the first ``lay[L_NDIAG]`` values of ``diag`` into ``r``; True when all
+    of them are finite (``v * 0`` is 0 for a finite ``v`` and NaN otherwise: one sum, no branches)."""
+    chk = 0.0
     o = lay[L_QHAT]
     for i in range(4):
         r[o + i] = q_hat[i]
+        chk += q_hat[i] * 0.0
     o = lay[L_WHAT]
     for i in range(3):
         r[o + i] = omega_hat[i]
+        chk += omega_hat[i] * 0.0
     o = lay[L_DIAG]
     for i in range(lay[L_NDIAG]):
         r[o + i] = diag[i]
+        chk += diag[i] * 0.0
+    return chk == 0.0
 
 
 # -- the state buffer of the simple cores (discretization, propagation) --------------------------------
@@ -236,6 +245,11 @@ class EstimatorCore:
 
     fmu_layout = staticmethod(fmu_layout)
 
+    def undo_fmu_step(self):
+        """Put the state back as the compiled FMU step saved it before it failed (the adapter calls this
+        after an exception inside the step)."""
+        raise NotImplementedError
+
     def fmu_status(self, status: int) -> str | None:
         """Called by the adapter after a compiled FMU step that returned a positive status; returns a
         warning for the FMU's log, or None."""
@@ -269,6 +283,9 @@ class SimpleState:
         self._full = np.zeros(2 * self._ST_SIZE)
         self._st = self._full[:self._ST_SIZE]
         super().__init__(reset, q0)
+
+    def undo_fmu_step(self):
+        fmu_restore(self._st, self._full[self._ST_SIZE:])
 
     @property
     def q_hat(self):

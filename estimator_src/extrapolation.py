@@ -41,10 +41,11 @@ from estimator_src.base import (
     SW_HAT,
     EstimatorCore,
     SimpleState,
-    fmu_finish,
     fmu_inputs_ok,
     fmu_save,
     fmu_split,
+    fmu_undo,
+    fmu_write_outputs,
     update_due,
 )
 from lct_common.attitude import quat_from_rotvec, quat_mult, quat_mult_t, quat_normalize, rotvec_quat_t
@@ -156,7 +157,10 @@ def extrapolation_fmu_step(r, state, lay, count, h, tol):
     fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
     extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count)
-    return fmu_finish(r, st, bk, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0], 0)
+    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
+    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
+        return 0
+    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
 
 
 class Extrapolation(SimpleState, EstimatorCore):

@@ -31,10 +31,11 @@ from estimator_src.base import (
     SW_HAT,
     EstimatorCore,
     SimpleState,
-    fmu_finish,
     fmu_inputs_ok,
     fmu_save,
     fmu_split,
+    fmu_undo,
+    fmu_write_outputs,
     in_range,
     update_due,
 )
@@ -85,7 +86,10 @@ def propagation_fmu_step(r, state, lay, count, h, tol):
     fmu_save(st, bk)
     g, qa = lay[L_GYRO], lay[L_QADCS]
     status = propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count)
-    return fmu_finish(r, st, bk, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0], status)
+    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
+    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
+        return status
+    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
 
 
 class Propagation(SimpleState, EstimatorCore):

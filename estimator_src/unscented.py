@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from estimator_src.base import FMU_NONFINITE, L_NDIAG, fmu_first_nonfinite, fmu_write_outputs
 from lct_common.attitude import (
     dp_to_dq_t,
     dq_to_dp_t,
@@ -78,15 +79,56 @@ def kernel_views(st):
             st[R_WK:R_WK + 20], st[R_Z], st[R_RD], st[R_V3], st[R_DIAG], st[R_PAR], st[R_FLAGS])
 
 
+SAVED_ROWS = np.array([[R_QREF, R_L], [R_QHAT, R_WHAT + 1], [R_DIAG, R_DIAG + 1]], dtype=np.int64)
+"""Row ranges ``[start, stop)`` of the state buffer a step carries to the next one (reference, estimate,
+covariance, sigma points, counters, outputs), which an FMU step saves and puts back on failure; the
+others are work space, written before they are read, or constants (``par``, ``flags``)."""
+assert R_L - R_QREF == 36 and R_WHAT == R_QHAT + 1  # the blocks of SAVED_ROWS: q_ref .. cnt, q_hat, omega_hat
+
+
 @njit
-def filter_finite(st):
-    """True when the filter's estimate ``x``, its covariance ``P`` and its reference attitude are finite
-    (what a step carries to the next one)."""
+def filter_save(st, bk):
+    """The :data:`SAVED_ROWS` of the state ``st`` into the same rows of its backup ``bk`` (explicit loops:
+    cheaper than array assignments for these few hundred values)."""
+    for k in range(SAVED_ROWS.shape[0]):
+        for i in range(SAVED_ROWS[k, 0], SAVED_ROWS[k, 1]):
+            for j in range(ST_COLS):
+                bk[i, j] = st[i, j]
+
+
+@njit
+def filter_restore(st, bk):
+    """The :data:`SAVED_ROWS` of the state back from its backup."""
+    for k in range(SAVED_ROWS.shape[0]):
+        for i in range(SAVED_ROWS[k, 0], SAVED_ROWS[k, 1]):
+            for j in range(ST_COLS):
+                st[i, j] = bk[i, j]
+
+
+@njit
+def filter_ok(st):
+    """True when the reference attitude, the estimate and the covariance (what a step carries on besides
+    the outputs) are finite (one sum of ``v * 0``, no branches)."""
+    chk = 0.0
     for i in range(R_QREF, R_P + N):
         for j in range(ST_COLS):
-            if not math.isfinite(st[i, j]):
-                return False
-    return True
+            chk += st[i, j] * 0.0
+    return chk == 0.0
+
+
+@njit
+def filter_undo(r, st, bk, lay):
+    """The refusal of a filter's FMU step whose outputs (``estimator_src.base.fmu_write_outputs``) or state
+    (:func:`filter_ok`) were not all finite: the :data:`SAVED_ROWS` back from ``bk``, the outputs as they
+    were, and ``FMU_NONFINITE - k`` (``k``: the first non-finite output slot, or the number of outputs for
+    the filter state). Kept out of the usual path (see ``estimator_src.base.fmu_undo``)."""
+    q_hat, omega_hat, diag = st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG]
+    k = fmu_first_nonfinite(lay, q_hat, omega_hat, diag)
+    if k < 0:
+        k = 7 + lay[L_NDIAG]
+    filter_restore(st, bk)
+    fmu_write_outputs(r, lay, q_hat, omega_hat, diag)
+    return FMU_NONFINITE - k
 
 
 @njit
@@ -346,6 +388,9 @@ class FilterState:
 
     _F_RESET = 0
     _N_DIAG = 6
+
+    def undo_fmu_step(self):
+        filter_restore(self._st, self._full[ST_ROWS:])
 
     def _init_state(self):
         # the state and, below it, the backup an FMU step keeps of it (estimator_src.base.fmu_split)

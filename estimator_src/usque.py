@@ -52,7 +52,7 @@ omega_hat + beta``, and a magnetometer sample (or a reference field) beyond it s
 update (counted with the degenerate ones in ``S_SKIPPED``). Such a sample cannot come from the sensor;
 one of 1e4 rad/s would otherwise throw the sigma points around the whole sphere. The FMU logs a
 warning; the next ADCS update resets the attitude as usual. A step that still ends with a non-finite
-state or output is refused by the FMU step and undone (``estimator_src.base.fmu_finish``).
+state or output is refused by the FMU step and undone (``estimator_src.unscented.filter_undo``).
 """
 
 from __future__ import annotations
@@ -70,15 +70,12 @@ from estimator_src.base import (
     L_BREF,
     L_GYRO,
     L_MAGN,
-    L_NDIAG,
     L_QADCS,
     MAGN_GATE,
     EstimatorCore,
-    fmu_finish,
     fmu_inputs_ok,
-    fmu_refuse,
-    fmu_save,
     fmu_split,
+    fmu_write_outputs,
     in_range,
     update_taken,
 )
@@ -101,7 +98,9 @@ from estimator_src.unscented import (
     W_SIGMA,
     FilterState,
     draw_sigma,
-    filter_finite,
+    filter_ok,
+    filter_save,
+    filter_undo,
     kernel_views,
     measurement_update_ws,
     predicted_moments,
@@ -237,12 +236,12 @@ def usque_fmu_step(r, state, lay, count, h, tol):
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
-    fmu_save(st, bk)
+    filter_save(st, bk)
     g, m, b, qa = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS]
     status = usque_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], count)
-    if not filter_finite(st):
-        return fmu_refuse(st, bk, 7 + lay[L_NDIAG])
-    return fmu_finish(r, st, bk, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:6], status)
+    if fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:6]) and filter_ok(st):
+        return status
+    return filter_undo(r, st, bk, lay)
 
 
 class Usque(FilterState, EstimatorCore):

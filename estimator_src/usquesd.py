@@ -79,18 +79,15 @@ from estimator_src.base import (
     L_BREF,
     L_GYRO,
     L_MAGN,
-    L_NDIAG,
     L_QADCS,
     L_TORQUE,
     L_WADCS,
     MAGN_GATE,
     TORQUE_GATE,
     EstimatorCore,
-    fmu_finish,
     fmu_inputs_ok,
-    fmu_refuse,
-    fmu_save,
     fmu_split,
+    fmu_write_outputs,
     in_range,
     update_taken,
 )
@@ -113,7 +110,9 @@ from estimator_src.unscented import (
     W_SIGMA,
     FilterState,
     draw_sigma,
-    filter_finite,
+    filter_ok,
+    filter_save,
+    filter_undo,
     kernel_views,
     measurement_update_ws,
     predicted_moments,
@@ -311,13 +310,13 @@ def usquesd_fmu_step(r, state, lay, count, h, tol):
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
-    fmu_save(st, bk)
+    filter_save(st, bk)
     g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], lay[L_TORQUE]
     status = usquesd_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
                           r[tq:tq + 3])
-    if not filter_finite(st):
-        return fmu_refuse(st, bk, 7 + lay[L_NDIAG])
-    return fmu_finish(r, st, bk, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:3], status)
+    if fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:3]) and filter_ok(st):
+        return status
+    return filter_undo(r, st, bk, lay)
 
 
 class Usquesd(FilterState, EstimatorCore):

@@ -526,10 +526,8 @@ class EstimatorSlave(VectorSlave):
             try:
                 status = kernel(r, state, lay, self.adcs_count, step_size, QUAT_NORM_TOL)
             except Exception as exc:
-                # the kernel saved the state in the second half of ``state`` once the inputs had passed
-                # their check (estimator_src.base.fmu_split): put it back
-                n = state.shape[0] // 2
-                state[:n] = state[n:]
+                # the kernel saved the state once the inputs had passed their check: put it back
+                self.core.undo_fmu_step()
                 return self._step_failed(exc, current_time)
             if status == 0:
                 return True

@@ -136,7 +136,10 @@ O_QDET, O_WDET, O_HW, O_TAUW, O_MTQ, O_RN, O_ECL, O_WSPD, O_TEXT, O_NVEC = (
 N_OUT = 59
 N_RND_LCT = 6
 N_RND_ADCS = 22
-N_BACKUP = N_FS + N_IST + N_OUT
+N_SAVED = FS_WORK + N_ENV
+"""Values of ``fs`` a step carries to the next one: ``x``, ``aux``, ``xg`` (``fs[:FS_WORK]``) and the
+environment cache (``fs[FS_ENV:FS_SCR]``); the RK4 work and the scratch space are written before read."""
+N_BACKUP = N_SAVED + N_IST + N_OUT
 """Length of the backup :func:`advance` keeps of ``fs``, ``ist`` and ``out`` behind the state in ``fs``,
 whose full length is ``N_FS + N_BACKUP`` (ticks stay exact in float64 up to 2^53 us, 285 years)."""
 
@@ -267,22 +270,26 @@ def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
 
 @njit
 def _save(fs, ist, out, bk):
-    for i in range(N_FS):
+    for i in range(FS_WORK):
         bk[i] = fs[i]
+    for i in range(N_ENV):
+        bk[FS_WORK + i] = fs[FS_ENV + i]
     for i in range(N_IST):
-        bk[N_FS + i] = ist[i]
+        bk[N_SAVED + i] = ist[i]
     for i in range(N_OUT):
-        bk[N_FS + N_IST + i] = out[i]
+        bk[N_SAVED + N_IST + i] = out[i]
 
 
 @njit
 def _restore(fs, ist, out, bk):
-    for i in range(N_FS):
+    for i in range(FS_WORK):
         fs[i] = bk[i]
+    for i in range(N_ENV):
+        fs[FS_ENV + i] = bk[FS_WORK + i]
     for i in range(N_IST):
-        ist[i] = np.int64(bk[N_FS + i])
+        ist[i] = np.int64(bk[N_SAVED + i])
     for i in range(N_OUT):
-        out[i] = bk[N_FS + N_IST + i]
+        out[i] = bk[N_SAVED + N_IST + i]
 
 
 @njit
@@ -371,13 +378,18 @@ def _advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
             )
     ist[S_T] = t
     write_outputs(x, t, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out, env, scr)
+    # finite outputs and state: v * 0 is 0 for a finite v, NaN otherwise (one sum, no branches)
+    chk = 0.0
+    for i in range(N_OUT):
+        chk += out[i] * 0.0
+    for i in range(FS_WORK):
+        chk += fs[i] * 0.0
+    if chk == 0.0:
+        return 0
     for i in range(N_OUT):
         if not math.isfinite(out[i]):
             return 1 + i
-    for i in range(FS_WORK):
-        if not math.isfinite(fs[i]):
-            return 1 + N_OUT
-    return 0
+    return 1 + N_OUT
 
 
 @njit

@@ -11,6 +11,8 @@ import math
 import numpy as np
 import pytest
 
+from estimator_src.base import fmu_split
+from estimator_src.unscented import R_L, R_X, filter_save
 from lct_common.fmu_adapter import VectorSlave
 
 DT = 0.005
@@ -108,9 +110,9 @@ def test_bad_step_size_and_error_state(samples):
     before = (sl.core._st.copy(), sl.get_real(vout))
 
     def broken(r, state, *args):
-        n = state.shape[0] // 2
-        state[n:] = state[:n]  # the backup, as the compiled steps make it
-        state[:n] = math.nan  # a half-made step
+        st, bk = fmu_split(state)
+        filter_save(st, bk)  # the backup, as the compiled step makes it
+        st[R_X:R_L] = math.nan  # a half-made step
         raise ValueError("covariance not positive definite after repair")
 
     sl._fast = (broken, *sl._fast[1:])

@@ -60,12 +60,24 @@ def test_a_step_that_would_give_a_non_finite_output_is_refused_and_undone(sample
     # a state no valid input leads to (values at the largest float): the step is refused and undone
     st = sl.core._st
     st.flat[_absurd_slots(sl)] = np.finfo(float).max
-    before, outs = st.copy(), sl.get_real(vout)
+    sl._write_outputs()  # the outputs show the state, as after any step
+    before, outs = _carried(sl).copy(), sl.get_real(vout)
     sl.set_real(vin, inputs(samples, 20, len(vin)))
     assert sl.do_step(20 * DT, 1e-3) is False
     assert any("non-finite" in m and "nothing changed" in m for m in sl.logged), sl.logged
-    np.testing.assert_array_equal(sl.core._st, before)
+    np.testing.assert_array_equal(_carried(sl), before)
     assert sl.get_real(vout) == outs
+
+
+def _carried(sl):
+    """What a step carries to the next: a simple core's whole state, a filter's saved rows (the others are
+    work space or constants)."""
+    st = sl.core._st
+    if st.ndim == 1:
+        return st
+    from estimator_src.unscented import SAVED_ROWS
+
+    return np.concatenate([st[a:b] for a, b in SAVED_ROWS])
 
 
 def _absurd_slots(sl):

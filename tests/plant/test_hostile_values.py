@@ -150,11 +150,12 @@ def test_a_step_that_would_give_a_non_finite_output_is_refused_and_undone():
     assert sl.do_step(0.0, H)
     core = sl.core
     core.x[4] = np.finfo(float).max  # a rate no valid parameter leads to
-    n_fs = K.N_FS  # (the kernel keeps its backup behind the state)
-    fs, ist, before = core.fs[:n_fs].copy(), core.ist.copy(), outputs(sl)
+    # what a step carries to the next: state, auxiliary state, gyro filters, environment cache
+    kept = np.r_[0:K.FS_WORK, K.FS_ENV:K.FS_ENV + K.N_ENV]
+    fs, ist, before = core.fs[kept].copy(), core.ist.copy(), outputs(sl)
     assert sl.do_step(H, H) is False
     assert "non-finite" in sl.logged[-1] and "as it was before the step" in sl.logged[-1]
-    np.testing.assert_array_equal(core.fs[:n_fs], fs)
+    np.testing.assert_array_equal(core.fs[kept], fs)
     np.testing.assert_array_equal(core.ist, ist)
     assert outputs(sl) == before
 
