@@ -92,7 +92,7 @@ def test_refused_step_names_the_variable_and_changes_nothing(samples, name, what
     assert sl._fast is not None  # and the instance is not in an error state
 
 
-def test_bad_step_size_and_error_state(samples):
+def test_bad_step_sizes_repairs_and_exceptions_leave_no_error_state(samples):
     sl, vin, vout, vc = new_slave("EstimatorUsque")
     sl.set_real(vin, inputs(samples, 0, len(vin)))
     assert sl.do_step(0.0, 0.0) is False
