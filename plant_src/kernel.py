@@ -252,36 +252,8 @@ def _slow_torques(x, pf, surfaces, r_n, v_n, sun_n, eclipse, out, scr):
 
 
 @njit
-def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
-    """Advance the plant from tick ``ist[S_T]`` to tick ``t1`` and write the outputs at ``t1``; return 0.
-
-    ``fs``: packed float state (FS_*), then room for the backup (:data:`N_BACKUP`); ``fc``: packed
-    constants (C_*), ``pf``/``pi``: parameters. If an output at ``t1`` (or the state) would not be
-    finite, ``fs``, ``ist`` and ``out`` are put back as they were and ``1 + k`` is returned, ``k`` the
-    first non-finite output slot (``N_OUT``: the state).
-    """
-    bk = fs[N_FS:]
-    _save(fs, ist, out, bk)
-    status = _advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out)
-    if status != 0:
-        _restore(fs, ist, out, bk)
-    return status
-
-
-@njit
-def _save(fs, ist, out, bk):
-    for i in range(FS_WORK):
-        bk[i] = fs[i]
-    for i in range(N_ENV):
-        bk[FS_WORK + i] = fs[FS_ENV + i]
-    for i in range(N_IST):
-        bk[N_SAVED + i] = ist[i]
-    for i in range(N_OUT):
-        bk[N_SAVED + N_IST + i] = out[i]
-
-
-@njit
 def _restore(fs, ist, out, bk):
+    """``fs`` (what a step carries on), ``ist`` and ``out`` back from the backup :func:`advance` wrote."""
     for i in range(FS_WORK):
         fs[i] = bk[i]
     for i in range(N_ENV):
@@ -293,8 +265,24 @@ def _restore(fs, ist, out, bk):
 
 
 @njit
-def _advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
-    """:func:`advance` without the backup; returns its status."""
+def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
+    """Advance the plant from tick ``ist[S_T]`` to tick ``t1`` and write the outputs at ``t1``; return 0.
+
+    ``fs``: packed float state (FS_*), then room for the backup (:data:`N_BACKUP`); ``fc``: packed
+    constants (C_*), ``pf``/``pi``: parameters. If an output at ``t1`` (or the state) would not be
+    finite, ``fs``, ``ist`` and ``out`` are put back as they were (:func:`_restore`) and ``1 + k`` is
+    returned, ``k`` the first non-finite output slot (``N_OUT``: the state). The backup is written
+    here, not by a call: a call that passes the arrays costs more than the copy.
+    """
+    bk = fs[N_FS:]
+    for i in range(FS_WORK):
+        bk[i] = fs[i]
+    for i in range(N_ENV):
+        bk[FS_WORK + i] = fs[FS_ENV + i]
+    for i in range(N_IST):
+        bk[N_SAVED + i] = ist[i]
+    for i in range(N_OUT):
+        bk[N_SAVED + N_IST + i] = out[i]
     x = fs[FS_X : FS_X + 11]
     aux = fs[FS_AUX : FS_AUX + N_AUX]
     xg = fs[FS_XG : FS_XG + 12].reshape((3, 4))
@@ -386,10 +374,13 @@ def _advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
         chk += fs[i] * 0.0
     if chk == 0.0:
         return 0
+    k = N_OUT
     for i in range(N_OUT):
         if not math.isfinite(out[i]):
-            return 1 + i
-    return 1 + N_OUT
+            k = i
+            break
+    _restore(fs, ist, out, bk)
+    return 1 + k
 
 
 @njit
