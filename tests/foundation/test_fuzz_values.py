@@ -14,9 +14,9 @@ import fmu_fuzz  # noqa: E402
 from orchestrator.build import discover  # noqa: E402
 
 MODEL_IDS = [s.model_identifier for s in discover()]
-CI_CASES = {"CubeSatPlant": 250}
+CI_CASES = {"CubeSatPlant": 400}
 """Cases per FMU in CI: the plant's cases cost about ten times an estimator's (a new plant builds its IGRF grid)."""
-CI_CASES_ESTIMATOR = 500
+CI_CASES_ESTIMATOR = 1000
 
 
 def _check(rep):
