@@ -21,6 +21,9 @@ from estimator_src.base import (
     EstimatorCore,
     SimpleState,
     fmu_inputs_ok,
+    fmu_save,
+    fmu_split,
+    fmu_undo,
     fmu_write_outputs,
     update_due,
 )
@@ -39,14 +42,19 @@ def discretization_step(st, q_adcs, omega_adcs, count):
 
 
 @njit
-def discretization_fmu_step(r, st, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``)."""
+def discretization_fmu_step(r, state, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
+    state and its backup, ``fmu_split``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    st, bk = fmu_split(state)
+    fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
     discretization_step(st, r[qa:qa + 4], r[wa:wa + 3], count)
-    fmu_write_outputs(r, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0])
-    return 0
+    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
+    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
+        return 0
+    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
 
 
 class Discretization(SimpleState, EstimatorCore):
@@ -64,4 +72,4 @@ class Discretization(SimpleState, EstimatorCore):
             discretization_step(st, q_adcs, omega_adcs, int(adcs_count))
 
     def fmu_kernel(self):
-        return discretization_fmu_step, self._st
+        return discretization_fmu_step, self._full

@@ -42,6 +42,9 @@ from estimator_src.base import (
     EstimatorCore,
     SimpleState,
     fmu_inputs_ok,
+    fmu_save,
+    fmu_split,
+    fmu_undo,
     fmu_write_outputs,
     update_due,
 )
@@ -145,14 +148,19 @@ def extrapolation_advance(st, h):
 
 
 @njit
-def extrapolation_fmu_step(r, st, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``)."""
+def extrapolation_fmu_step(r, state, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
+    state and its backup, ``fmu_split``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    st, bk = fmu_split(state)
+    fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
     extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count)
-    fmu_write_outputs(r, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0])
-    return 0
+    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
+    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
+        return 0
+    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
 
 
 class Extrapolation(SimpleState, EstimatorCore):
@@ -208,5 +216,5 @@ class Extrapolation(SimpleState, EstimatorCore):
         extrapolation_advance(self._st, h)
 
     def fmu_kernel(self):
-        return extrapolation_fmu_step, self._st
+        return extrapolation_fmu_step, self._full
 

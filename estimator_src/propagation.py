@@ -11,6 +11,10 @@ error beyond the hold itself, and the quaternion stays unit.
 Reset: at each ADCS update ``q_hat := q_adcs``; the propagation has no other state. With
 ``reset=False`` it propagates from ``q0`` for the whole run. ``omega_hat`` is the gyro rate in
 body axes (the rate used over the step).
+
+Rejected samples: a gyro sample with a component beyond ``estimator_src.base.GYRO_GATE`` (1.1 times
+the IAM-20380's 250 deg/s full scale) cannot come from the sensor; the step then holds the previous
+step's rate (the compiled step returns ``FMU_GATED`` so that the FMU logs a warning).
 """
 
 from __future__ import annotations
@@ -19,6 +23,8 @@ import numpy as np
 
 from estimator_src.base import (
     FMU_BAD_INPUT,
+    FMU_GATED,
+    GYRO_GATE,
     L_GYRO,
     L_QADCS,
     SQ_HAT,
@@ -26,7 +32,11 @@ from estimator_src.base import (
     EstimatorCore,
     SimpleState,
     fmu_inputs_ok,
+    fmu_save,
+    fmu_split,
+    fmu_undo,
     fmu_write_outputs,
+    in_range,
     update_due,
 )
 from lct_common.attitude import R_LCT_B, quat_propagate, quat_propagate_t
@@ -53,22 +63,33 @@ def propagation_step(st, h, omega_gyro_L, q_adcs, count):
     if update_due(st, count):
         for i in range(4):
             st[SQ_HAT + i] = q_adcs[i]
-    w0, w1, w2 = -omega_gyro_L[0], -omega_gyro_L[1], omega_gyro_L[2]
-    st[SW_HAT], st[SW_HAT + 1], st[SW_HAT + 2] = w0, w1, w2
+    status = 0
+    if in_range(omega_gyro_L, GYRO_GATE):
+        w0, w1, w2 = -omega_gyro_L[0], -omega_gyro_L[1], omega_gyro_L[2]
+        st[SW_HAT], st[SW_HAT + 1], st[SW_HAT + 2] = w0, w1, w2
+    else:
+        # a sample beyond the gyro's range is rejected: the previous step's rate is held
+        w0, w1, w2 = st[SW_HAT], st[SW_HAT + 1], st[SW_HAT + 2]
+        status = FMU_GATED
     st[SQ_HAT], st[SQ_HAT + 1], st[SQ_HAT + 2], st[SQ_HAT + 3] = quat_propagate_t(
         st[SQ_HAT], st[SQ_HAT + 1], st[SQ_HAT + 2], st[SQ_HAT + 3], w0, w1, w2, h)
-    return 0
+    return status
 
 
 @njit
-def propagation_fmu_step(r, st, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``)."""
+def propagation_fmu_step(r, state, lay, count, h, tol):
+    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
+    state and its backup, ``fmu_split``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
+    st, bk = fmu_split(state)
+    fmu_save(st, bk)
     g, qa = lay[L_GYRO], lay[L_QADCS]
-    propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count)
-    fmu_write_outputs(r, lay, st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3], st[0:0])
-    return 0
+    status = propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count)
+    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
+    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
+        return status
+    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
 
 
 class Propagation(SimpleState, EstimatorCore):
@@ -85,4 +106,4 @@ class Propagation(SimpleState, EstimatorCore):
         self.q_hat = propagate_gyro(self.q_hat.copy(), np.asarray(omega_gyro_L, dtype=float), h, self.omega_hat)
 
     def fmu_kernel(self):
-        return propagation_fmu_step, self._st
+        return propagation_fmu_step, self._full

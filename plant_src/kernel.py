@@ -136,6 +136,12 @@ O_QDET, O_WDET, O_HW, O_TAUW, O_MTQ, O_RN, O_ECL, O_WSPD, O_TEXT, O_NVEC = (
 N_OUT = 59
 N_RND_LCT = 6
 N_RND_ADCS = 22
+N_SAVED = FS_WORK + N_ENV
+"""Values of ``fs`` a step carries to the next one: ``x``, ``aux``, ``xg`` (``fs[:FS_WORK]``) and the
+environment cache (``fs[FS_ENV:FS_SCR]``); the RK4 work and the scratch space are written before read."""
+N_BACKUP = N_SAVED + N_IST + N_OUT
+"""Length of the backup :func:`advance` keeps of ``fs``, ``ist`` and ``out`` behind the state in ``fs``,
+whose full length is ``N_FS + N_BACKUP`` (ticks stay exact in float64 up to 2^53 us, 285 years)."""
 
 
 @njit
@@ -246,11 +252,37 @@ def _slow_torques(x, pf, surfaces, r_n, v_n, sun_n, eclipse, out, scr):
 
 
 @njit
-def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
-    """Advance the plant from tick ``ist[S_T]`` to tick ``t1`` and write the outputs at ``t1``.
+def _restore(fs, ist, out, bk):
+    """``fs`` (what a step carries on), ``ist`` and ``out`` back from the backup :func:`advance` wrote."""
+    for i in range(FS_WORK):
+        fs[i] = bk[i]
+    for i in range(N_ENV):
+        fs[FS_ENV + i] = bk[FS_WORK + i]
+    for i in range(N_IST):
+        ist[i] = np.int64(bk[N_SAVED + i])
+    for i in range(N_OUT):
+        out[i] = bk[N_SAVED + N_IST + i]
 
-    ``fs``: packed float state (FS_*), ``fc``: packed constants (C_*), ``pf``/``pi``: parameters.
+
+@njit
+def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
+    """Advance the plant from tick ``ist[S_T]`` to tick ``t1`` and write the outputs at ``t1``; return 0.
+
+    ``fs``: packed float state (FS_*), then room for the backup (:data:`N_BACKUP`); ``fc``: packed
+    constants (C_*), ``pf``/``pi``: parameters. If an output at ``t1`` (or the state) would not be
+    finite, ``fs``, ``ist`` and ``out`` are put back as they were (:func:`_restore`) and ``1 + k`` is
+    returned, ``k`` the first non-finite output slot (``N_OUT``: the state). The backup is written
+    here, not by a call: a call that passes the arrays costs more than the copy.
     """
+    bk = fs[N_FS:]
+    for i in range(FS_WORK):
+        bk[i] = fs[i]
+    for i in range(N_ENV):
+        bk[FS_WORK + i] = fs[FS_ENV + i]
+    for i in range(N_IST):
+        bk[N_SAVED + i] = ist[i]
+    for i in range(N_OUT):
+        bk[N_SAVED + N_IST + i] = out[i]
     x = fs[FS_X : FS_X + 11]
     aux = fs[FS_AUX : FS_AUX + N_AUX]
     xg = fs[FS_XG : FS_XG + 12].reshape((3, 4))
@@ -334,6 +366,21 @@ def advance(t1, fs, fc, pf, pi, ist, igrf, rnd_lct, rnd_adcs, out):
             )
     ist[S_T] = t
     write_outputs(x, t, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, aux, out, env, scr)
+    # finite outputs and state: v * 0 is 0 for a finite v, NaN otherwise (one sum, no branches)
+    chk = 0.0
+    for i in range(N_OUT):
+        chk += out[i] * 0.0
+    for i in range(FS_WORK):
+        chk += fs[i] * 0.0
+    if chk == 0.0:
+        return 0
+    k = N_OUT
+    for i in range(N_OUT):
+        if not math.isfinite(out[i]):
+            k = i
+            break
+    _restore(fs, ist, out, bk)
+    return 1 + k
 
 
 @njit

@@ -11,23 +11,16 @@ import math
 import numpy as np
 import pytest
 
-from estimator_src.synthetic import piecewise_rate_truth, sensors
+from estimator_src.base import fmu_split
+from estimator_src.unscented import R_L, R_X, filter_save
 from lct_common.fmu_adapter import VectorSlave
 
 DT = 0.005
 N = 600
+"""Step and number of steps of the ``samples`` fixture (conftest.py)."""
 MODS = {"EstimatorDiscretization": "estimator_discretization_fmu", "EstimatorPropagation": "estimator_propagation_fmu",
         "EstimatorExtrapolation": "estimator_extrapolation_fmu",
         "EstimatorUsque": "estimator_usque_fmu", "EstimatorUsquesd": "estimator_usquesd_fmu"}
-
-
-@pytest.fixture(scope="module")
-def samples():
-    t = np.arange(N + 1) * DT
-    w = np.stack([0.1 * np.sin(0.7 * t), 0.05 + 0.02 * t, -0.08 * np.cos(0.3 * t)], axis=1)
-    truth = piecewise_rate_truth(N * DT, DT, w, q0=[0.1, -0.2, 0.3, 0.927])
-    # ADCS updates every 0.5 s, so that 600 steps see several
-    return sensors(truth, np.random.default_rng(5), sigma_gyro=2.5e-3, sigma_magn=2e-8, adcs_period=0.5)
 
 
 def new_slave(name, **params):
@@ -99,7 +92,7 @@ def test_refused_step_names_the_variable_and_changes_nothing(samples, name, what
     assert sl._fast is not None  # and the instance is not in an error state
 
 
-def test_bad_step_size_and_error_state(samples):
+def test_bad_step_sizes_repairs_and_exceptions_leave_no_error_state(samples):
     sl, vin, vout, vc = new_slave("EstimatorUsque")
     sl.set_real(vin, inputs(samples, 0, len(vin)))
     assert sl.do_step(0.0, 0.0) is False
@@ -111,18 +104,24 @@ def test_bad_step_size_and_error_state(samples):
     assert sl.do_step(DT, DT) is True
     assert sl.core.n_repairs == 1 and np.isfinite(sl.get_real(vout)).all()
 
-    # an exception inside the compiled step is logged, never raised, and puts the instance in the
-    # error state: every further step is refused (fmi2Reset makes a new instance: pythonfmu 0.7.0
-    # creates the slave anew, which lctsim check's reset check covers)
-    def broken(*args):
+    # an exception inside the compiled step is logged, never raised, and refuses that step only: the
+    # state is put back from the kernel's backup and the next step goes on as if it had not been tried
+    kernel = sl._fast[0]
+    before = (sl.core._st.copy(), sl.get_real(vout))
+
+    def broken(r, state, *args):
+        st, bk = fmu_split(state)
+        filter_save(st, bk)  # the backup, as the compiled step makes it
+        st[R_X:R_L] = math.nan  # a half-made step
         raise ValueError("covariance not positive definite after repair")
 
     sl._fast = (broken, *sl._fast[1:])
     assert sl.do_step(2 * DT, DT) is False
-    assert sl._failed and sl._fast is None
-    assert any("ValueError in step" in m for m in sl.logged)
-    assert sl.do_step(3 * DT, DT) is False
-    assert any("error state" in m for m in sl.logged)
+    assert not sl._failed and any("ValueError in step" in m for m in sl.logged)
+    np.testing.assert_array_equal(sl.core._st, before[0])
+    assert sl.get_real(vout) == before[1]
+    sl._fast = (kernel, *sl._fast[1:])
+    assert sl.do_step(2 * DT, DT) is True
 
 
 def test_set_and_get_real_batched_and_scattered():
