@@ -221,6 +221,20 @@ def _case(fz: _Fmu, ctrl, i: int) -> dict:
         prob.append("non-finite output after initialisation")
     comparable = kind != "param"
     t = 0.0
+    if init_rejected:
+        # After a refused initialisation the instance only answers fmi2Get*, the status queries,
+        # fmi2Reset and fmi2FreeInstance: a step must be refused and change nothing.
+        s = run.call(f.doStep, currentCommunicationPoint=0.0, communicationStepSize=H)
+        res["statuses"][s] = res["statuses"].get(s, 0) + 1
+        if s in ("ok", "warning"):
+            prob.append(f"step 0: {s} after a rejected initialisation")
+        elif s == "fatal":
+            prob.append("step 0: fmi2Fatal after a rejected initialisation")
+        elif not _same(run.outputs(), prev):
+            prob.append("step 0: a refused step changed the outputs")
+        res["messages"] = sum(1 for s, _ in run.messages if s >= 3)
+        run.free()
+        return res
     for k in range(N_STEPS):
         run.set_good(k)
         h = H
@@ -240,9 +254,6 @@ def _case(fz: _Fmu, ctrl, i: int) -> dict:
             prob.append(f"step {k}: fmi2Fatal")
             break
         if s in ("ok", "warning"):
-            if init_rejected:
-                prob.append(f"step {k}: fmi2OK after a rejected initialisation")
-                break
             if not _finite(outs):
                 prob.append(f"step {k}: non-finite output behind fmi2OK")
                 break
@@ -253,9 +264,6 @@ def _case(fz: _Fmu, ctrl, i: int) -> dict:
             if not _same(outs, prev):
                 prob.append(f"step {k}: a refused step changed the outputs")
                 break
-            if init_rejected:
-                prev = outs
-                continue
             if not hostile:
                 prob.append(f"step {k}: a good step was refused ({s}): {run.messages[-1:]}")
                 break

@@ -26,8 +26,9 @@ def _check(rep):
     assert not rep.hangs, rep.hangs[:3]
     assert rep.nan_with_ok == 0, rep.failures[:5]
     assert not rep.failures, rep.failures[:5]
-    # the cases did reach the checks: refused steps were compared with the control run
-    assert rep.refused_steps > rep.cases
+    # the cases did reach the checks: refused steps were compared with the control run (a case whose
+    # initialisation is refused tries one step only, so at least one refusal per two cases)
+    assert 2 * rep.refused_steps > rep.cases
 
 
 @pytest.mark.fmu

@@ -141,9 +141,8 @@ def test_step_two_instances_reset_and_bad_step(unzipped):
 
 
 def test_bad_parameter_is_an_error_not_a_crash(unzipped):
-    # pythonfmu cannot return fmi2Error from exitInitializationMode without an exception, and an
-    # exception there corrupts the host (lct_common.fmu_adapter): the bad parameter is logged at
-    # initialisation and every step is refused with the reason.
+    # A bad parameter fails fmi2ExitInitializationMode with fmi2Error and a message naming it and its
+    # valid range; the instance then refuses to step (fmi2Error: it is not initialised) and frees.
     from fmpy.fmi1 import FMICallException
 
     from orchestrator.fmi_callbacks import logging_callbacks
@@ -157,12 +156,12 @@ def test_bad_parameter_is_an_error_not_a_crash(unzipped):
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
     f.setInteger([vr["control_mode"]], [7])
-    f.exitInitializationMode()
+    with pytest.raises(FMICallException, match="error"):
+        f.exitInitializationMode()
     assert any(s == 3 and "parameter control_mode = 7 is invalid; valid: one of 0, 1, 2" in m for s, m in messages), \
         messages
-    with pytest.raises(FMICallException, match="discard"):
+    with pytest.raises(FMICallException, match="error"):
         f.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.005)
-    assert "control_mode" in messages[-1][1]
     f.freeInstance()
 
 
