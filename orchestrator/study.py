@@ -240,14 +240,18 @@ def _rename(d: dict, view: View) -> dict:
     return {view.components[k]: v for k, v in d.items() if k in view.components}
 
 
-def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> dict[str, dict]:
-    """Run one task in this process; write the files and figures of each of its views; return
-    their summaries by view name."""
-    from orchestrator import metrics, plots, recorder
-    from orchestrator.master import CosimError, RunConfig, run
+def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None, csv_period_s: float | None = None
+             ) -> dict[str, dict]:
+    """Run one task in this process, streaming its rows into ``runs/<task>.parquet``; write the
+    summary (``runs/<view>.json``, reading its columns from that file) and figures of each of its
+    views; return their summaries by view name. ``csv_period_s``: also export each view's columns
+    thinned to that period (``runs/<view>.csv``)."""
+    from orchestrator import metrics, plots, results
+    from orchestrator.master import RunConfig, SspError, run_to_file
 
     task = Task(**task)
     out = Path(out_dir)
+    runs = out / "runs"
     last = [0.0]
     views = task.result_views()
     identity = not task.views
@@ -260,32 +264,39 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> 
     cfg = RunConfig(Path(task.ssp), scenario=task.scenario, stop_time_s=task.stop_time_s,
                     components=task.components, overrides=task.overrides, periods_s=task.periods_s,
                     progress=progress, workers=task.workers)
+    data_path = runs / f"{task.name}.parquet"
     wall0 = time.perf_counter()
     try:
-        rec = run(cfg)
-    except (CosimError, ValueError, OSError) as err:
-        rec = getattr(err, "recording", None)
-        summary = {"task": asdict(task), "status": "failed",
-                   "error": f"{type(err).__name__}: {err}" if not isinstance(err, CosimError) else str(err)}
-        if rec is not None:
-            summary["meta"] = rec.meta
-            recorder.write_run(out / "runs", task.name, rec.columns, rec.rows, summary, rec.timing,
-                               rec.meta.get("record_period_s"))
+        plan, outcome = run_to_file(cfg, data_path)
+    except (SspError, OSError) as err:
+        summary = {"task": asdict(task), "status": "failed", "error": str(err)}
         return {v.name: dict(summary) for v in views}
     finally:
         if progress_queue is not None:
             progress_queue.put((task.name, task.stop_time_s - last[0]))
-    results = {}
-    npz_cache: dict = {}  # the views share most columns (the plant's): each is compressed once
+    if outcome.status != "ok":
+        if outcome.status == "interrupted":
+            t = outcome.last_time_s
+            message = f"interrupted at t = {t:.6f} s" if t is not None else "interrupted before the first row"
+        else:
+            message = str(outcome.error)
+        summary = {"task": asdict(task), "status": outcome.status, "error": message, "meta": plan.meta,
+                   "rows": outcome.rows, "last_time_s": outcome.last_time_s, "data": {"file": data_path.name}}
+        summary["files"] = {"data": str(data_path), "json": str(results.write_json(runs / f"{task.name}.json", summary)),
+                            "timing": str(results.write_json(runs / f"{task.name}.timing.json", outcome.timing))}
+        return {v.name: dict(summary) for v in views}
+    timing_run = outcome.timing
+    out_results = {}
     for view in views:
-        columns, idx = _view_columns(rec.columns, view, identity)
-        rows = rec.rows if identity else rec.rows[:, idx]
-        data = recorder.RunData(columns, rows)
+        columns, idx = _view_columns(plan.columns, view, identity)
+        mapping = {name: plan.columns[j] for name, j in zip(columns, idx)}
+        data_ref = {"file": data_path.name} if identity else {"file": data_path.name, "columns": mapping}
+        data = results.RunData.open(data_path, None if identity else mapping)
         est = list(view.components.values())
-        summary = {"task": asdict(task), "status": "ok"}
+        summary = {"task": asdict(task), "status": "ok", "rows": outcome.rows, "data": data_ref}
         if not identity:
             summary["view"] = asdict(view)
-        meta = dict(rec.meta)
+        meta = dict(plan.meta)
         if not identity:
             for key in ("parameter_sets", "parameters", "model_identifiers", "periods_s"):
                 if key in meta:
@@ -296,15 +307,18 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> 
         else:
             summary["table3"] = metrics.table3(data, [c for c in est if data.has(f"{c}.dp_norm")], window_s)
         summary["window_s"] = window_s
-        timing = dict(rec.timing)
+        timing = dict(timing_run)
         if not identity:
             timing["run"] = task.name
-            timing["run_wall_per_step_us"] = metrics.wall_time_per_step(rec.timing, task.components)
+            timing["run_wall_per_step_us"] = metrics.wall_time_per_step(timing_run, task.components)
             timing["components"] = {"plant": timing["components"]["plant"],
                                     **_rename(timing["components"], view)}
         timing["wall_per_step_us"] = metrics.wall_time_per_step(timing, est)
-        paths = recorder.write_run(out / "runs", view.name, columns, rows, summary, timing,
-                                   rec.meta.get("record_period_s"), keys=idx, cache=npz_cache)
+        paths = {"data": data_path, "json": results.write_json(runs / f"{view.name}.json", summary),
+                 "timing": results.write_json(runs / f"{view.name}.timing.json", timing)}
+        if csv_period_s:
+            paths["csv"] = results.write_csv(data_path, runs / f"{view.name}.csv", csv_period_s,
+                                             columns=None if identity else list(mapping.values()))
         figs = {}
         for f in view.figures:
             num = int(f[3:])
@@ -316,8 +330,9 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None) -> 
         summary["files"] = {k: str(v) for k, v in paths.items()}
         summary["timing"] = timing
         summary["task_wall_s"] = time.perf_counter() - wall0
-        results[view.name] = summary
-    return results
+        results.write_json(runs / f"{view.name}.json", summary)
+        out_results[view.name] = summary
+    return out_results
 
 
 def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: int | None = None,
@@ -370,13 +385,14 @@ def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: i
 
 
 def _combined_figures(results: dict, out_dir: Path) -> None:
-    from orchestrator import plots, recorder
+    from orchestrator import plots
+    from orchestrator.results import RunData
 
     def load(name):
         r = results.get(name)
         if not r or r.get("status") != "ok":
             return None
-        return recorder.RunData.load(Path(r["files"]["npz"]))
+        return RunData.load(Path(r["files"]["json"]))
 
     nom, dyn = load("convergence_nominal"), load("convergence_dynamic")
     figs = {}
