@@ -76,8 +76,13 @@ def main(argv=None) -> int:
     for name, (help_, configure, _) in COMMANDS.items():
         configure(sub.add_parser(name, help=help_, description=help_))
     args = ap.parse_args(argv)
+    from orchestrator.cosim.ssp_loader import SspError
+
     try:
         return COMMANDS[args.command][2](args)
+    except SspError as err:   # a bad system or option: one line, no traceback
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
+import math
 import os
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 from orchestrator import ssp_gen
@@ -12,36 +15,55 @@ from orchestrator import ssp_gen
 ROOT = ssp_gen.ROOT
 
 
-def _common(p, default_out):
-    p.add_argument("--duration", type=float, default=800.0, help="simulated time per run, s (default 800)")
+def _finite(kind: str):
+    """An argparse type: a finite float (``positive``: > 0, else >= 0)."""
+    def parse(text):
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(x) or (kind == "positive" and x <= 0) or (kind == "nonnegative" and x < 0):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {kind} finite number")
+        return x
+    return parse
+
+
+def _common(p, default_out, duration_default=800.0):
+    p.add_argument("--duration", type=_finite("positive"), default=duration_default,
+                   help="simulated time per run, s" + (f" (default {duration_default:g})" if duration_default else
+                                                       " (default: the system's default experiment)"))
     p.add_argument("--estimators", nargs="+", choices=ssp_gen.ESTIMATORS, default=None,
                    help="estimators to run (default all five)")
-    p.add_argument("--seed", type=int, default=ssp_gen.DEFAULT_SEED, help="the plant's random seed (default 1)")
-    p.add_argument("--tuning", choices=list(ssp_gen.TUNING_CODE), default="paper",
-                   help="filter tuning: the paper's Table 2 or one consistent with the simulated sensors")
-    p.add_argument("--adcs-knowledge", choices=list(ssp_gen.KNOWLEDGE_CODE), default="truth",
-                   help="what the ADCS sends: the true state at 1 Hz (paper) or its determined one")
-    p.add_argument("--plant-step", type=float, default=None, metavar="S",
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"the plant's random seed (default {ssp_gen.DEFAULT_SEED})")
+    p.add_argument("--tuning", choices=list(ssp_gen.TUNING_CODE), default=None,
+                   help="filter tuning: the paper's Table 2 (default) or one consistent with the simulated sensors")
+    p.add_argument("--adcs-knowledge", choices=list(ssp_gen.KNOWLEDGE_CODE), default=None,
+                   help="what the ADCS sends: the true state at 1 Hz (paper, default) or its determined one")
+    p.add_argument("--plant-step", type=_finite("positive"), default=None, metavar="S",
                    help="plant communication step, s (default: the .ssd's, 0.005)")
-    p.add_argument("--window", type=float, default=200.0, help="convergence window excluded from RMSEs, s")
+    p.add_argument("--window", type=_finite("nonnegative"), default=None,
+                   help="convergence window excluded from RMSEs, s (default 200, or less for short runs)")
     p.add_argument("--out", type=Path, default=ROOT / default_out, help=f"output folder (default {default_out}/)")
     p.add_argument("--no-build", action="store_true", help="use the FMUs in fmus/ as they are")
 
 
-def _check_args(args) -> None:
-    """Refuse option values that cannot give a result, before anything runs."""
-    if not args.duration > 0:
-        raise SystemExit(f"error: --duration must be positive, got {args.duration:g} s")
-    if not 0 <= args.window < args.duration:
-        raise SystemExit(f"error: --window ({args.window:g} s) must lie in [0, --duration) = [0, {args.duration:g}) s: "
+def _check_args(args, duration) -> float:
+    """Refuse option values that cannot give a result, before anything runs; return the window."""
+    if args.seed is not None and not -2 ** 31 <= args.seed < 2 ** 31:
+        raise SystemExit(f"error: --seed {args.seed}: the plant's seed is a 32-bit FMI Integer "
+                         f"(-2147483648 to 2147483647)")
+    window = args.window
+    if window is None:
+        window = 200.0 if duration is None or duration > 400.0 else duration / 4
+    if duration is not None and not window < duration:
+        raise SystemExit(f"error: --window ({window:g} s) must lie in [0, --duration) = [0, {duration:g}) s: "
                          "the RMSEs are taken after it")
-    if args.plant_step is not None and not args.plant_step > 0:
-        raise SystemExit(f"error: --plant-step must be positive, got {args.plant_step:g} s")
+    return window
 
 
 def _prepare(args) -> Path:
     """Build the FMUs (incremental) and pack the scenario archives; return their folder."""
-    _check_args(args)
     from orchestrator import ssp_pack
     from orchestrator.build import FMU_DIR, build_all
 
@@ -51,43 +73,98 @@ def _prepare(args) -> Path:
     return FMU_DIR
 
 
+def _parse_sets(items) -> dict:
+    """``--set component.variable=value`` (``*.variable``: every component that has it)."""
+    overrides: dict = {}
+    for item in items or []:
+        target, eq, value = item.partition("=")
+        comp, dot, var = target.partition(".")
+        if not eq or not dot or not comp or not var:
+            raise SystemExit(f"error: --set {item!r}: expected COMPONENT.VARIABLE=VALUE (e.g. plant.seed=3)")
+        overrides.setdefault(comp, {})[var] = value
+    return overrides
+
+
 def configure_run(p):
-    p.add_argument("--scenario", choices=list(ssp_gen.SCENARIO_ORDER), default="dynamic",
-                   help="parameter set of ssp/ (default dynamic)")
+    p.add_argument("system", nargs="?", type=Path, default=None,
+                   help="an .ssp archive, or an .ssd with its FMUs beside it (default: the project's "
+                        "fmus/<scenario>.ssp)")
+    p.add_argument("--scenario", choices=list(ssp_gen.SCENARIO_ORDER), default=None,
+                   help="the project's system with this parameter set (default dynamic)")
+    p.add_argument("--parameter-set", default=None, metavar="NAME",
+                   help="parameter set of SYSTEM to apply (default: each component's first binding)")
+    p.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
+                   help="a start value on top of the parameter set, checked against the FMU's model description "
+                        "(repeatable; '*.variable' sets it in every component that has it)")
+    p.add_argument("--start", type=_finite("any"), default=None, metavar="S",
+                   help="start time, s (default: the system's default experiment)")
+    p.add_argument("--output", nargs="+", default=None, metavar="COMPONENT.VARIABLE",
+                   help="outputs to record besides the time (default every output)")
+    p.add_argument("--csv-period", type=_finite("positive"), default=None, metavar="S",
+                   help="also write the columns thinned to one row every S seconds as CSV")
     p.add_argument("--workers", type=int, default=None,
                    help="processes stepping the FMUs: the plant and the first estimators in one, the other "
                         "estimators in the rest; same results (default: 2 if the machine has 2 cores or more)")
-    _common(p, "results/run")
+    _common(p, "results/run", duration_default=None)
 
 
 def run_run(args) -> int:
     from orchestrator import report, study
 
-    ssp_dir = _prepare(args)
-    regime = args.scenario.replace("convergence_", "")
-    tasks = study.plan_separate(ssp_dir, args.duration, args.seed, args.tuning, args.adcs_knowledge,
-                                args.estimators, args.plant_step, regimes=(regime,),
-                                convergence=args.scenario.startswith("convergence"), determined_table=False,
-                                consistent_table=False)
-    tasks = [t for t in tasks if t.scenario == args.scenario]
+    duration = args.duration
+    window = _check_args(args, duration)
     workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
     if workers < 1:
         raise SystemExit(f"error: --workers must be at least 1, got {workers}")
-    for t in tasks:
-        t.workers = workers
-    res = study.run_study(tasks, args.out, args.window, jobs=1)
-    r = res[tasks[0].name]
+    overrides: dict = {}
+    if args.seed is not None:
+        overrides.setdefault("plant", {})["seed"] = args.seed
+    if args.adcs_knowledge is not None:
+        overrides.setdefault("plant", {})["adcs_knowledge"] = ssp_gen.KNOWLEDGE_CODE[args.adcs_knowledge]
+        if args.adcs_knowledge == "determined":
+            overrides.setdefault("*", {})["sigma_reset_att"] = ssp_gen.ADCS_KNOWLEDGE_ERROR_RAD
+    if args.tuning is not None:
+        overrides.setdefault("*", {})["tuning"] = ssp_gen.TUNING_CODE[args.tuning]
+    for comp, values in _parse_sets(args.set).items():
+        overrides.setdefault(comp, {}).update(values)
+    if args.system is None:
+        scenario = args.scenario or "dynamic"
+        system = _prepare(args) / f"{scenario}.ssp"
+        parameter_set = args.parameter_set or scenario
+        duration = duration or ssp_gen.STOP_TIME_S
+        kind = "convergence" if scenario.startswith("convergence") else "table4"
+    else:
+        if args.scenario is not None:
+            raise SystemExit("error: --scenario names one of the project's systems; with SYSTEM use --parameter-set")
+        system, parameter_set, kind = args.system, args.parameter_set, "table4"
+    components = None
+    if args.estimators is not None:
+        components = ["plant", *args.estimators]
+    periods = {"plant": args.plant_step} if args.plant_step else {}
+    name = system.stem
+    task = study.Task(name, str(system), parameter_set, "", "", components, overrides, duration, periods,
+                      kind=kind, workers=workers, start_time_s=args.start, outputs=args.output)
+    res = study.run_task(asdict(task), str(args.out), window, csv_period_s=args.csv_period)
+    r = res[name]
+    if r["status"] == "interrupted":
+        print(r["error"], file=sys.stderr)
+        print(f"the {r['rows']} rows recorded until then are in {r['files']['data']}", file=sys.stderr)
+        return 130
     if r["status"] != "ok":
         print(f"error: {r['error']}", file=sys.stderr)
-        if r.get("meta") is not None:
-            print(f"partial results in {args.out / 'runs'}", file=sys.stderr)
+        if r.get("files"):
+            print(f"partial results ({r['rows']} rows) in {r['files']['data']}", file=sys.stderr)
         return 1
     if "table4" in r:
-        print(report.table4_text({regime: r}))
+        print(report.table4_text({"dynamic" if "nominal" not in name else "nominal": r}))
     for f, row in r.get("table3", {}).items():
         print(f"{f}: RMSE dp_norm {row['rmse_dp_norm_deg']:.4g} deg, true theta {row['rmse_theta_deg']:.4g} deg, "
               f"converged after {row['convergence_time_s']:.0f} s")
-    print(f"real-time factor {r['timing']['real_time_factor']:.0f}; files in {args.out / 'runs'}")
+    rtf = r["timing"].get("real_time_factor")
+    size = Path(r["files"]["data"]).stat().st_size
+    print(f"{r['rows']} rows, real-time factor {rtf:.0f}, {size / 1e6:.1f} MB "
+          f"({size / 1e3 / (r['rows'] * r['meta']['record_period_s']):.1f} kB per simulated second); "
+          f"files in {args.out / 'runs'}")
     return 0
 
 
@@ -104,17 +181,24 @@ def configure_study(p):
     p.add_argument("--separate", action="store_true",
                    help="one run of the standard system per result (8 runs) instead of one run of the study "
                         "system per regime; the same numbers, slower")
+    p.add_argument("--all-outputs", action="store_true",
+                   help="record every output of every component (default: the columns the results use, see "
+                        "orchestrator/study.py; every output at the full rate doubles the disk)")
 
 
 def run_study(args) -> int:
     from orchestrator import report, study
 
     t0 = time.perf_counter()
+    args.window = _check_args(args, args.duration)
+    args.seed = ssp_gen.DEFAULT_SEED if args.seed is None else args.seed
+    args.tuning = args.tuning or "paper"
+    args.adcs_knowledge = args.adcs_knowledge or "truth"
     ssp_dir = _prepare(args)
     tasks = study.plan(ssp_dir, args.duration, args.seed, args.tuning, args.adcs_knowledge, args.estimators,
                        args.plant_step, determined_table=not args.no_determined,
                        consistent_table=args.consistent, separate=args.separate,
-                       parts=args.parts)
+                       parts=args.parts, all_outputs=args.all_outputs)
     results = study.run_study(tasks, args.out, args.window, jobs=args.jobs)
     if args.separate:
         system = ("`ssp/SystemStructure.ssd` (the plant and the five estimators), one run per result "

@@ -73,7 +73,7 @@ class Task:
     scenario: str
     regime: str
     knowledge: str
-    components: list[str]
+    components: list[str] | None
     overrides: dict = field(default_factory=dict)
     stop_time_s: float = 800.0
     periods_s: dict = field(default_factory=dict)
@@ -82,12 +82,36 @@ class Task:
     views: list[dict] = field(default_factory=list)
     workers: int = 1
     """Processes stepping this run's components (``orchestrator.master.RunConfig.workers``)."""
+    outputs: list | None = None
+    """Columns recorded (``orchestrator.master.RunConfig.outputs``; None: every output)."""
 
-    def result_views(self) -> list[View]:
-        """What the run yields: its views, or the run itself under its own name."""
+    start_time_s: float | None = None
+    """Default: the system's default experiment start time."""
+
+    def result_views(self, names=None) -> list[View]:
+        """What the run yields: its views, or the run itself under its own name (its estimators:
+        the components other than the plant, of ``names`` when the task does not list them)."""
         if self.views:
             return [View(**v) for v in self.views]
-        return [View(self.name, self.kind, {c: c for c in self.components if c != "plant"}, list(self.figures))]
+        comps = self.components if self.components is not None else list(names or [])
+        return [View(self.name, self.kind, {c: c for c in comps if c != "plant"}, list(self.figures))]
+
+
+_CONVERGENCE_COLUMNS = {"usque": ("dp_norm", "sigma_att", "sigma_bias"), "usquesd": ("dp_norm", "sigma_att", "sigma_omega")}
+
+
+def study_outputs(estimators: dict[str, str], convergence: list[str]) -> list[str]:
+    """The columns a study's results use: the true attitude and rate, every estimate, and the
+    convergence instances' diagnostics (``estimators``: component -> estimator; ``convergence``:
+    the components without reset). Every other output (the sensor samples, the filters' rates
+    and biases, ...) is left out of the study's files: recorded at the full rate they would
+    double the study's disk; ``all_outputs`` in :func:`plan` keeps them."""
+    out = [f"plant.q_true[{i}]" for i in range(1, 5)] + [f"plant.omega_true[{i}]" for i in range(1, 4)]
+    for c in estimators:
+        out += [f"{c}.q_hat[{i}]" for i in range(1, 5)]
+    for c in convergence:
+        out += [f"{c}.{v}" for v in _CONVERGENCE_COLUMNS.get(estimators[c], ())]
+    return out
 
 
 def _figures(regime: str) -> list[str]:
@@ -97,12 +121,14 @@ def _figures(regime: str) -> list[str]:
 def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_SEED, tuning: str = "paper",
          knowledge: str = "truth", estimators=None, plant_step_s: float | None = None,
          regimes=("dynamic", "nominal"), convergence: bool = True, determined_table: bool = True,
-         consistent_table: bool = True, separate: bool = False, parts: int = 1) -> list[Task]:
+         consistent_table: bool = True, separate: bool = False, parts: int = 1,
+         all_outputs: bool = False) -> list[Task]:
     """The runs of a study: ``parts`` per regime over the study system (see the module
-    docstring), or with ``separate`` one run of the standard system per result."""
+    docstring), or with ``separate`` one run of the standard system per result. The runs record
+    :func:`study_outputs`, or with ``all_outputs`` every output."""
     if separate:
         return plan_separate(ssp_dir, duration_s, seed, tuning, knowledge, estimators, plant_step_s, regimes,
-                             convergence, determined_table, consistent_table)
+                             convergence, determined_table, consistent_table, all_outputs)
     estimators = list(estimators or ESTIMATORS)
     filters = [f for f in FILTERS if f in estimators]
     periods = {"plant": plant_step_s} if plant_step_s else {}
@@ -138,8 +164,12 @@ def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_S
                     ov["sigma_reset_att"] = ADCS_KNOWLEDGE_ERROR_RAD
                 overrides[c] = ov
             name = f"study_{regime}" if len(bins) == 1 else f"study_{regime}_{k + 1}"
+            outputs = None if all_outputs else study_outputs(
+                {c: by_name[c].estimator for c in comps if c != "plant"},
+                [c for c in comps if c != "plant" and by_name[c].variant == "noreset"])
             tasks.append(Task(name, str(Path(ssp_dir) / f"study_{regime}.ssp"), regime, regime, knowledge,
-                              comps, overrides, duration_s, periods, [], "study", [asdict(v) for v in part]))
+                              comps, overrides, duration_s, periods, [], "study", [asdict(v) for v in part],
+                              outputs=outputs))
     return tasks
 
 
@@ -176,7 +206,8 @@ def _split_views(views: list[View], parts: int) -> list[list[View]]:
 def plan_separate(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_SEED,
                   tuning: str = "paper", knowledge: str = "truth", estimators=None,
                   plant_step_s: float | None = None, regimes=("dynamic", "nominal"), convergence: bool = True,
-                  determined_table: bool = True, consistent_table: bool = True) -> list[Task]:
+                  determined_table: bool = True, consistent_table: bool = True, all_outputs: bool = False
+                  ) -> list[Task]:
     """The same results as :func:`plan`, each from its own run of the standard system (eight runs
     by default: the study before the study system; ``lctsim run`` uses one of them)."""
     estimators = list(estimators or ESTIMATORS)
@@ -210,6 +241,10 @@ def plan_separate(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.
             sc = f"convergence_{regime}"
             tasks.append(Task(sc, str(Path(ssp_dir) / f"{sc}.ssp"), sc, regime, knowledge, ["plant", *filters],
                               overrides(knowledge), duration_s, periods, [], "convergence"))
+    if not all_outputs:
+        for t in tasks:
+            est = {c: c for c in t.components if c != "plant"}
+            t.outputs = study_outputs(est, list(est) if t.kind == "convergence" else [])
     return tasks
 
 
@@ -262,8 +297,8 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None, csv
             last[0] = t
 
     cfg = RunConfig(Path(task.ssp), scenario=task.scenario, stop_time_s=task.stop_time_s,
-                    components=task.components, overrides=task.overrides, periods_s=task.periods_s,
-                    progress=progress, workers=task.workers)
+                    start_time_s=task.start_time_s, components=task.components, overrides=task.overrides, periods_s=task.periods_s,
+                    progress=progress, workers=task.workers, outputs=task.outputs)
     data_path = runs / f"{task.name}.parquet"
     wall0 = time.perf_counter()
     try:
@@ -287,6 +322,8 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None, csv
         return {v.name: dict(summary) for v in views}
     timing_run = outcome.timing
     out_results = {}
+    if identity:
+        views = task.result_views([c.name for c in plan.components])
     for view in views:
         columns, idx = _view_columns(plan.columns, view, identity)
         mapping = {name: plan.columns[j] for name, j in zip(columns, idx)}
@@ -302,15 +339,18 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None, csv
                 if key in meta:
                     meta[key] = {"plant": meta[key]["plant"], **_rename(meta[key], view)}
         summary["meta"] = meta
-        if view.kind == "table4":
-            summary["table4"] = metrics.table4(data, est, window_s)
-        else:
-            summary["table3"] = metrics.table3(data, [c for c in est if data.has(f"{c}.dp_norm")], window_s)
-        summary["window_s"] = window_s
+        # the paper's metrics, where the run has what they need (a user's system may not)
+        est = [e for e in est if data.has(f"{e}.q_hat[4]")]
+        if data.has("plant.q_true[4]") and est and plan.stop_time_s > window_s:
+            if view.kind == "table4":
+                summary["table4"] = metrics.table4(data, est, window_s)
+            else:
+                summary["table3"] = metrics.table3(data, [c for c in est if data.has(f"{c}.dp_norm")], window_s)
+            summary["window_s"] = window_s
         timing = dict(timing_run)
         if not identity:
             timing["run"] = task.name
-            timing["run_wall_per_step_us"] = metrics.wall_time_per_step(timing_run, task.components)
+            timing["run_wall_per_step_us"] = metrics.wall_time_per_step(timing_run, [c.name for c in plan.components])
             timing["components"] = {"plant": timing["components"]["plant"],
                                     **_rename(timing["components"], view)}
         timing["wall_per_step_us"] = metrics.wall_time_per_step(timing, est)
@@ -362,7 +402,7 @@ def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: i
                    smoothing=0.1)
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, max_tasks_per_child=1) as pool:
             # longest first: the five-estimator runs, then the convergence runs
-            order = sorted(tasks, key=lambda t: -len(t.components))
+            order = sorted(tasks, key=lambda t: -len(t.components or ()))
             futs = {pool.submit(run_task, asdict(t), str(out_dir), window_s, q): t for t in order}
             pending = set(futs)
             while pending:

@@ -100,7 +100,10 @@ def execute(plan: Plan, workdir: Path, observers: list, interrupt_ok: bool = Tru
     procs, rows_conns, ctl_conns, crumbs = [], [], [], []
     feed = [_pipe() for _ in range(n_groups - 1)]
     where = {c: j for j, c in enumerate(plan.columns)}
-    idx = [np.array([where[c] for c in plan.group_columns(g)], dtype=np.intp) for g in range(n_groups)]
+    # each group's sent columns that are recorded, and where they go
+    sel = [np.array([j for j, c in enumerate(plan.group_columns(g)) if c in where], dtype=np.intp)
+           for g in range(n_groups)]
+    idx = [np.array([where[c] for c in plan.group_columns(g) if c in where], dtype=np.intp) for g in range(n_groups)]
     widths = [len(plan.group_columns(g)) for g in range(n_groups)]
     logs = []
     try:
@@ -125,7 +128,7 @@ def execute(plan: Plan, workdir: Path, observers: list, interrupt_ok: bool = Tru
             os.close(r)
             os.close(w)
         feed = []
-        return _supervise(plan, procs, rows_conns, ctl_conns, crumbs, idx, widths, observers, workdir)
+        return _supervise(plan, procs, rows_conns, ctl_conns, crumbs, sel, idx, widths, observers, workdir)
     finally:
         for r, w in feed:
             os.close(r)
@@ -140,7 +143,7 @@ def execute(plan: Plan, workdir: Path, observers: list, interrupt_ok: bool = Tru
             log.close()
 
 
-def _supervise(plan, procs, rows_conns, ctl_conns, crumbs, idx, widths, observers, workdir) -> Outcome:
+def _supervise(plan, procs, rows_conns, ctl_conns, crumbs, sel, idx, widths, observers, workdir) -> Outcome:
     n_groups = len(procs)
     pending = [deque() for _ in range(n_groups)]
     have = [0] * n_groups
@@ -174,7 +177,7 @@ def _supervise(plan, procs, rows_conns, ctl_conns, crumbs, idx, widths, observer
             while need:
                 blk = pending[g][0]
                 take = min(need, len(blk))
-                out[at:at + take, idx[g]] = blk[:take]
+                out[at:at + take, idx[g]] = blk[:take, sel[g]]
                 if take == len(blk):
                     pending[g].popleft()
                 else:

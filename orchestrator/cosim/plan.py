@@ -69,7 +69,7 @@ class Plan:
     rec_period: int
     src_real: list[tuple[str, str]]                 # (source, connector), the scratch row's order
     src_int: list[tuple[str, str]]
-    columns: list[str]
+    columns: list[str]                              # what is recorded, in this order
     groups: list[list[str]]                         # group 0 holds the sources
     meta: dict = field(default_factory=dict)
 
@@ -81,8 +81,8 @@ class Plan:
         return next(c for c in self.components if c.name == name)
 
     def group_columns(self, g: int) -> list[str]:
-        """The columns group ``g`` records: group 0 the time and the sources' values, then every
-        group its sinks' Real outputs."""
+        """The columns group ``g`` sends: group 0 the time and the sources' values, then every
+        group its sinks' recorded Real outputs (a superset of its part of ``columns``)."""
         cols = ["time"] + [f"{c}.{n}" for c, n in self.src_real] + [f"{c}.{n}" for c, n in self.src_int] \
             if g == 0 else []
         for name in self.groups[g]:
@@ -342,6 +342,8 @@ def make_plan(system: SystemXml, *, parameter_set: str | None = None, stop_time_
                 [], groups)
     plan.columns = ["time"] + [f"{c}.{v}" for c, v in src_real] + [f"{c}.{v}" for c, v in src_int] + \
         [f"{s.name}.{v.name}" for s in sink_comps for v in s.real_outputs]
+    if wanted is not None:   # the source values the sinks receive are read in any case, kept if asked for
+        plan.columns = [c for c in plan.columns if c == "time" or c in wanted]
     plan.meta = {
         "system": label,
         "parameter_sets": {c.name: c.parameter_set for c in comps},
