@@ -22,8 +22,8 @@ writer closes, which the supervisor does on every ending it sees (success, failu
 a crashed FMU process), since the FMUs never run in the writing process.
 
 A *view* is a result that reads its columns from another result's data file under other names
-(the study's results share one run's file): its summary's ``data`` names the file and maps
-each of its columns to the file's column.
+(the study's results share one run's file): its summary's ``data`` names the file and lists
+its columns, in order, each with the file's column it reads.
 """
 
 from __future__ import annotations
@@ -191,7 +191,7 @@ class RunData:
         data = summary.get("data") or {}
         file = js.parent / data["file"] if data.get("file") else path.with_suffix(".parquet")
         pf = pq.ParquetFile(str(file))
-        if data.get("columns"):
+        if data.get("columns"):   # [[this result's column, the file's column], ...] in order
             mapping = dict(data["columns"])
             columns = list(mapping)
         else:

@@ -327,7 +327,8 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None, csv
     for view in views:
         columns, idx = _view_columns(plan.columns, view, identity)
         mapping = {name: plan.columns[j] for name, j in zip(columns, idx)}
-        data_ref = {"file": data_path.name} if identity else {"file": data_path.name, "columns": mapping}
+        data_ref = {"file": data_path.name} if identity else {"file": data_path.name,
+                                                             "columns": [[k, v] for k, v in mapping.items()]}
         data = results.RunData.open(data_path, None if identity else mapping)
         est = list(view.components.values())
         summary = {"task": asdict(task), "status": "ok", "rows": outcome.rows, "data": data_ref}
@@ -356,6 +357,8 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None, csv
         timing["wall_per_step_us"] = metrics.wall_time_per_step(timing, est)
         paths = {"data": data_path, "json": results.write_json(runs / f"{view.name}.json", summary),
                  "timing": results.write_json(runs / f"{view.name}.timing.json", timing)}
+        # (the figures, file names and wall times go in the returned summary, not in the file:
+        # the file is the same for the same seed)
         if csv_period_s:
             paths["csv"] = results.write_csv(data_path, runs / f"{view.name}.csv", csv_period_s,
                                              columns=None if identity else list(mapping.values()))
@@ -370,7 +373,6 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None, csv
         summary["files"] = {k: str(v) for k, v in paths.items()}
         summary["timing"] = timing
         summary["task_wall_s"] = time.perf_counter() - wall0
-        results.write_json(runs / f"{view.name}.json", summary)
         out_results[view.name] = summary
     return out_results
 

@@ -7,15 +7,17 @@ import json
 import numpy as np
 import pytest
 
-from orchestrator import recorder
-from orchestrator.master import CosimError, RunConfig, read_system, run
+from orchestrator import results
+from orchestrator.cosim.ssp_loader import SspError, Workspace
+from orchestrator.master import CosimError, RunConfig, plan_of, run, run_to_file
 
 pytestmark = pytest.mark.fmu
 
 
 def _write(rec, out, name="run"):
-    return recorder.write_run(out, name, rec.columns, rec.rows, {"meta": rec.meta}, rec.timing,
-                              rec.meta["record_period_s"])
+    out.mkdir(parents=True, exist_ok=True)
+    return {"parquet": results.write_rows(out / f"{name}.parquet", rec.columns, rec.rows),
+            "json": results.write_json(out / f"{name}.json", {"meta": rec.meta})}
 
 
 def test_two_runs_with_the_same_seed_write_identical_files(system, tmp_path):
@@ -23,10 +25,10 @@ def test_two_runs_with_the_same_seed_write_identical_files(system, tmp_path):
     for k in range(2):
         rec = run(RunConfig(system.ssp("dynamic"), stop_time_s=4.0, overrides={"plant": {"seed": 7}}))
         files.append(_write(rec, tmp_path / f"r{k}"))
-    for kind in ("npz", "csv", "json"):
+    for kind in ("parquet", "json"):
         assert files[0][kind].read_bytes() == files[1][kind].read_bytes(), kind
     other = run(RunConfig(system.ssp("dynamic"), stop_time_s=4.0, overrides={"plant": {"seed": 8}}))
-    same = recorder.RunData.load(files[0]["npz"])
+    same = results.RunData.load(files[0]["parquet"])
     assert not np.array_equal(other.col("plant.omega_gyro[1]"), same.col("plant.omega_gyro[1]"))
 
 
@@ -48,8 +50,8 @@ def test_recorded_rows_follow_the_stated_exchange_order(system):
 
 def test_plant_at_1ms_with_estimators_at_5ms(system, tmp_path):
     ssp = system.pack(tmp_path / "fast.ssp", "dynamic", plant_period_s=0.001)
-    sysm = read_system(ssp)
-    assert {c.name: c.period_s for c in sysm.components}["plant"] == 0.001
+    with Workspace() as ws:
+        assert plan_of(RunConfig(ssp), ws).comp("plant").period == 1000  # ticks of 1 µs
     rec = run(RunConfig(ssp, stop_time_s=2.0))
     timing = rec.timing["components"]
     assert timing["plant"]["steps"] == 2000
@@ -79,28 +81,24 @@ def test_parameter_sets_and_overrides_are_applied(system):
     assert rec.meta["parameters"]["plant"]["omega0[1]"] == 0.01
     w0 = rec.block("plant.omega_true", 3)[0]
     assert np.allclose(w0, 0.01, atol=1e-6)
-    with pytest.raises(CosimError, match="no_such_parameter"):
+    with pytest.raises(SspError, match="no_such_parameter"):
         run(RunConfig(system.ssp("dynamic"), stop_time_s=0.01, overrides={"plant": {"no_such_parameter": 1}}))
 
 
 def test_a_failing_plant_stops_the_run_and_what_was_recorded_is_on_disk(system, stub_plant, tmp_path):
     ssp = system.pack(tmp_path / "failing.ssp", "dynamic", fmus={"CubeSatPlant": stub_plant})
     cfg = RunConfig(ssp, stop_time_s=5.0, overrides={"plant": {"fail_at": 1.5, "fail_mode": 1}})
-    with pytest.raises(CosimError) as info:
-        run(cfg)
-    err = info.value
+    plan, outcome = run_to_file(cfg, tmp_path / "out" / "failed.parquet")
+    err = outcome.error
     msg = str(err)
+    assert outcome.status == "failed"
     assert err.component == "plant" and err.call == "fmi2DoStep" and err.time_s == pytest.approx(1.5)
     assert "plant (CubeSatPlant)" in msg and "fmi2DoStep" in msg and "t = 1.500000 s" in msg
     assert "injected failure" in msg  # the FMU's own log message is passed on
-    rec = err.recording
-    paths = recorder.write_run(tmp_path / "out", "failed", rec.columns, rec.rows,
-                               {"status": "failed", "error": msg}, rec.timing, 0.005)
-    back = recorder.RunData.load(paths["npz"])
+    back = results.RunData.load(tmp_path / "out" / "failed.parquet")
     assert back.rows.shape[0] == 301  # rows t = 0 ... 1.5 s were recorded before the step from 1.5 s
     assert back.col("time")[-1] == pytest.approx(1.5)
-    assert json.loads(paths["json"].read_text())["status"] == "failed"
-    assert paths["csv"].read_text().count("\n") > 10
+    assert back.columns == plan.columns
 
 
 def test_a_bad_input_names_the_estimator_the_variable_and_the_time(system, stub_plant, tmp_path):
@@ -115,11 +113,14 @@ def test_a_bad_input_names_the_estimator_the_variable_and_the_time(system, stub_
     assert "omega_gyro[2]" in str(err) and "not finite" in str(err)
 
 
-def test_each_fmu_alone_with_fmpy_simulate_fmu(system):
-    from fmpy import simulate_fmu
+def test_each_fmu_alone_with_fmpy_simulate_fmu(system, tmp_path):
+    from fmpy import extract, simulate_fmu
 
     for model_id, path in sorted(system.fmus.items()):
-        res = simulate_fmu(str(path), stop_time=1.0, step_size=0.005, output_interval=0.005)
+        # unpacked into folders that outlive the call: pythonfmu FMUs share this interpreter, whose
+        # bundled packages must stay importable from where the first FMU put them
+        unzipped = extract(str(path), str(tmp_path / model_id))
+        res = simulate_fmu(unzipped, stop_time=1.0, step_size=0.005, output_interval=0.005)
         names = res.dtype.names
         assert len(res) == 201, model_id
         for n in names:

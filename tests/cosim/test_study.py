@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator import metrics, recorder
+from orchestrator import metrics
+from orchestrator.results import RunData
 from orchestrator.master import RunConfig, run
 
 pytestmark = pytest.mark.fmu
@@ -17,7 +18,7 @@ WINDOW_S = 10.0
 @pytest.fixture(scope="module", params=["dynamic", "nominal"])
 def short_run(request, full_system):
     rec = run(RunConfig(full_system.ssp(request.param), stop_time_s=SHORT_S))
-    data = recorder.RunData(rec.columns, rec.rows)
+    data = RunData(rec.columns, rec.rows)
     return request.param, rec, metrics.table4(data, full_system.estimators, WINDOW_S)
 
 
@@ -71,6 +72,6 @@ def test_full_study(tmp_path):
     for k in (7, 8, 9, 10, 11, 12):
         assert (out / "figures" / f"fig{k}.png").stat().st_size > 10_000
         assert f"figures/fig{k}.png" in text
-    d = recorder.RunData.load(out / "runs" / "dynamic.npz")
+    d = RunData.load(out / "runs" / "dynamic.json")
     t4 = metrics.table4(d, ["discretization", "usque", "usquesd"])
     assert t4["usque"]["rmse_theta_deg"] * 10 <= t4["discretization"]["rmse_theta_deg"]

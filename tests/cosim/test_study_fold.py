@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from orchestrator import ssp_gen, ssp_pack, study
+from orchestrator.results import RunData
 
 pytestmark = pytest.mark.fmu
 
@@ -37,8 +38,8 @@ def _compare(separate_dir, folded_dir, names):
         js = json.loads((separate_dir / "runs" / f"{n}.json").read_text())
         jf = json.loads((folded_dir / "runs" / f"{n}.json").read_text())
         assert jf["view"]["name"] == n and "view" not in js
-        keys = set(js) - {"task", "meta"}
-        assert keys == set(jf) - {"task", "meta", "view"}, n
+        keys = set(js) - {"task", "meta", "data"}
+        assert keys == set(jf) - {"task", "meta", "view", "data"}, n
         for k in keys:
             assert js[k] == jf[k], (n, k)
         ps, pf = js["meta"]["parameters"], jf["meta"]["parameters"]
@@ -48,12 +49,10 @@ def _compare(separate_dir, folded_dir, names):
             assert (ps["plant"]["adcs_knowledge"], pf["plant"]["adcs_knowledge"]) == (1, 0)
             pf = {**pf, "plant": {**pf["plant"], "adcs_knowledge": 1}}
         assert ps == pf, n
-        with np.load(separate_dir / "runs" / f"{n}.npz") as zs, np.load(folded_dir / "runs" / f"{n}.npz") as zf:
-            assert set(zs.files) <= set(zf.files), n
-            assert set(zf.files) - set(zs.files) == {f"plant.q_det[{i}]" for i in range(1, 5)} | {
-                f"plant.omega_det[{i}]" for i in range(1, 4)}
-            for c in zs.files:
-                assert np.array_equal(zs[c], zf[c]), (n, c)
+        ds, df = RunData.load(separate_dir / "runs" / f"{n}.json"), RunData.load(folded_dir / "runs" / f"{n}.json")
+        assert sorted(ds.columns) == sorted(df.columns), n
+        for c in ds.columns:
+            assert np.array_equal(ds.col(c), df.col(c)), (n, c)
 
 
 @pytest.mark.parametrize("options", [{}, {"estimators": ["propagation", "usque"], "tuning": "consistent",
