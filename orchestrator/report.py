@@ -249,8 +249,11 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
         p = fig_dir / f"{key}.png"
         if p.exists():
             parts += [f"![{caption}](figures/{key}.png)", "", f"*{caption}.*", ""]
-    parts += ["## Files", "", "Per run in `runs/`: `<run>.npz` (every column at 200 Hz), `<run>.csv` (thinned), "
-              "`<run>.json` (what ran, parameters, metrics), `<run>.timing.json` (wall times).", ""]
+    parts += ["## Files", "", "In `runs/`: per co-simulation `<run>.parquet` (the recorded columns at 200 Hz, "
+              "compressed Parquet: pandas, polars, DuckDB and Dask read it); per result `<result>.json` (what ran, "
+              "parameters, metrics, and which columns of which `.parquet` are its data) and `<result>.timing.json` "
+              "(wall times). `orchestrator.results.RunData.load(\"runs/<result>.json\")` reads a result's columns.",
+              ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(parts))
     return path

@@ -14,6 +14,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 FMU_DIR = ROOT / "fmus"
 STUB_SCRIPT = Path(__file__).parent / "stub_plant" / "stub_cubesat_plant_fmu.py"
+SWAP_SCRIPT = Path(__file__).parent / "swap_estimator" / "swap_estimator_fmu.py"
 
 _BUILD_STUB = """
 import shutil, sys
@@ -39,4 +40,14 @@ def build_stub_plant(out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     res = subprocess.run([sys.executable, "-c", _BUILD_STUB, str(ROOT), str(STUB_SCRIPT), str(out)],
                          cwd=ROOT, check=True, capture_output=True, text=True)
+    return Path(res.stdout.strip().splitlines()[-1])
+
+
+def build_swap_estimator(out: Path) -> Path:
+    """The stand-in estimator of ``swap_estimator/``: plain pythonfmu, none of the project's code."""
+    out.mkdir(parents=True, exist_ok=True)
+    code = ("import sys; from pythonfmu.builder import FmuBuilder; "
+            "print(FmuBuilder.build_FMU(sys.argv[1], dest=sys.argv[2]))")
+    res = subprocess.run([sys.executable, "-c", code, str(SWAP_SCRIPT), str(out)], cwd=out, check=True,
+                         capture_output=True, text=True)
     return Path(res.stdout.strip().splitlines()[-1])
