@@ -69,10 +69,17 @@ def _register_optional():
     COMMANDS.update(commands.COMMANDS)
 
 
+class _Parser(argparse.ArgumentParser):
+    """A bad option is one ``error:`` line (``--help`` shows the usage)."""
+
+    def error(self, message):
+        self.exit(2, f"error: {self.prog}: {message}\n")
+
+
 def main(argv=None) -> int:
     _register_optional()
-    ap = argparse.ArgumentParser(prog="lctsim", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    ap = _Parser(prog="lctsim", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     for name, (help_, configure, _) in COMMANDS.items():
         configure(sub.add_parser(name, help=help_, description=help_))
     args = ap.parse_args(argv)
