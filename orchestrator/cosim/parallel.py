@@ -324,9 +324,7 @@ def _child(job: str, g: int, crumb_path: str, fds: list[int]) -> None:  # pragma
     plan: Plan = pickle.loads(Path(job).read_bytes())
     with open(crumb_path, "r+b") as f:
         mm = mmap.mmap(f.fileno(), 16)
-    import ctypes
-
-    crumb = (ctypes.c_int64 * 2).from_buffer(mm)
+    crumb = memoryview(mm).cast("q")   # (call under way, step index); a store is ~40 ns
     rows = Connection(fds[0], readable=False)
     ctl = Connection(fds[1], writable=False)
     if g == 0:
