@@ -8,9 +8,12 @@ What the files say (``shared/ICD.md``):
   Platform annotation ``<osp:StepSizeHint value="..."/>`` (what libcosim reads), a default
   experiment (0 to 800 s) whose OSP annotation gives libcosim's fixed-step base step (the
   greatest common divisor of the periods).
-- ``<scenario>.ssv``: one parameter set per scenario (``dynamic``, ``nominal`` and the
-  convergence study's ``convergence_dynamic``, ``convergence_nominal`` with every filter at
-  ``reset=false``). Each file holds bare FMU variable names; every component binds every set.
+- ``<scenario>.ssv``, ``<scenario>_estimators.ssv``, ``<scenario>_filters.ssv``: one parameter
+  set per scenario (``dynamic``, ``nominal`` and the convergence study's ``convergence_dynamic``,
+  ``convergence_nominal`` with every filter at ``reset=false``), in one file per kind of
+  component: the plant's values, those of discretization, extrapolation and propagation, and
+  those of the two filters. Each component binds only its kind's files, and each file holds bare
+  FMU variable names of that kind only.
 
 How the parameter sets are chosen. SSP 1.0 has no notion of alternative parameter sets, and
 libcosim (the second engine this system must run in) reads only component-level bindings,
@@ -21,13 +24,10 @@ same scenario in both tools; the default (first) scenario is written first. Pack
 scenario's ``.ssp`` (``orchestrator.ssp_pack``) rewrites the ``.ssd`` with that scenario first,
 so a tool that can only use the default set runs the intended one.
 
-Because a set is bound to every component, a name in it applies to every component that has
-a variable of that name, and is ignored by the others (SSP allows ignoring names that do not
-resolve). The names are chosen so that this is what is meant: ``q0`` is both the plant's
-initial attitude and the estimators' initial estimate — equal, as in the paper (scenario
-section and Table 2: both [0, 0, 0, 1]); ``regime``/``tuning``/``reset`` exist only in the
-estimators; ``omega0``, ``control_mode``, ``seed`` and ``adcs_knowledge`` only in the plant.
-:func:`check_bindings` tests this against the real model descriptions.
+A name of a set is a variable of every component that binds it (:func:`check_bindings` tests
+this against the real model descriptions), so no tool meets a name it must ignore. ``q0`` is in
+every kind's file: the plant's initial attitude and the estimators' initial estimate are equal,
+as in the paper (scenario section and Table 2: both [0, 0, 0, 1]).
 
 The study system (``StudySystem.ssd``, packed as ``SystemStructure.ssd`` of
 ``fmus/study_<regime>.ssp``; :func:`study_components`): the same plant (with the extra connectors
@@ -36,7 +36,7 @@ paper's study needs, so that one run per regime gives every table (``orchestrato
 parameter sets follow the same rule, chosen by name among each component's bindings, the first
 by default; the names are the regimes (``dynamic``, ``nominal``). The plant and the instances
 without values of their own (the truth-fed estimators, the non-filters fed with the
-determination) bind the shared ``<regime>.ssv``; every other instance binds, per regime, its own
+determination) bind the regime's shared files of their kind; every other instance binds, per regime, its own
 inline ``ssv:ParameterSet`` of the same name: the estimator values of the regime's set and
 ``q0``, with its own values on top (``sigma_reset_att`` = 0.1 deg for ``usque_determined`` and
 ``usquesd_determined``, ``reset`` = false for ``*_noreset``, ``tuning`` = 1 for ``*_consistent``).
@@ -292,6 +292,31 @@ def parameter_values(sc: Scenario) -> list[tuple[str, str, object]]:
     return rows
 
 
+SET_KINDS = ("plant", "estimators", "filters")
+"""A scenario's parameter set comes in one file per kind of component that binds it:
+``<scenario>.ssv`` (the plant), ``<scenario>_estimators.ssv`` (discretization, extrapolation,
+propagation), ``<scenario>_filters.ssv`` (USQUE, USQUESD); each holds only variables its
+components have, and all three are named as the scenario."""
+
+
+def set_kind(c: Component) -> str:
+    return "plant" if c.is_plant else "filters" if c.is_filter else "estimators"
+
+
+def set_file(scenario: str, kind: str) -> str:
+    return f"{scenario}.ssv" if kind == "plant" else f"{scenario}_{kind}.ssv"
+
+
+def kind_set(sc: Scenario, kind: str) -> Scenario:
+    """The part of scenario ``sc`` for components of ``kind`` (see :data:`SET_KINDS`)."""
+    if kind == "plant":
+        return Scenario(sc.name, sc.description, dict(sc.plant), {})
+    est = {"q0": sc.plant["q0"], "reset": sc.estimators["reset"]}
+    if kind == "filters":
+        est.update(sc.estimators)
+    return Scenario(sc.name, f"{sc.description}; the {kind}' values", {}, est)
+
+
 # -- XML ---------------------------------------------------------------------------------------------------
 def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
@@ -322,7 +347,7 @@ def ssd_tree(default_scenario: str = "dynamic", plant_period_s: float = DEFAULT_
     """The ``.ssd``; ``include`` keeps only the named components (tests with a partial system)."""
     comps = tuple(c for c in components(plant_period_s, estimator_period_s) if include is None or c.name in include)
     order = [default_scenario] + [s for s in SCENARIO_ORDER if s != default_scenario]
-    return _system_tree(comps, lambda c: [f"{sc}.ssv" for sc in order], "cubesat_lct",
+    return _system_tree(comps, lambda c: [set_file(sc, set_kind(c)) for sc in order], "cubesat_lct",
                         "6U CubeSat plant with ADCS and LCT sensors, and five LCT attitude estimators (shared/ICD.md)",
                         stop_time_s)
 
@@ -354,7 +379,7 @@ def study_ssd_tree(default_regime: str = "dynamic", plant_period_s: float = DEFA
         out = []
         for regime in order:
             ps = study_parameter_set(c, regime)
-            out.append(f"{regime}.ssv" if ps is None else ssv_tree(ps, inline=True))
+            out.append(set_file(regime, set_kind(c)) if ps is None else ssv_tree(ps, inline=True))
         return out
 
     return _system_tree(comps, bindings, "cubesat_lct_study",
@@ -426,7 +451,8 @@ def generate(default_scenario: str = "dynamic", **kw) -> dict[str, bytes]:
     """File name -> content of every file of the SSP description (``kw``: see :func:`ssd_tree`)."""
     files = {"SystemStructure.ssd": to_bytes(ssd_tree(default_scenario, **kw))}
     for name, sc in scenarios().items():
-        files[f"{name}.ssv"] = to_bytes(ssv_tree(sc))
+        for kind in SET_KINDS:
+            files[set_file(name, kind)] = to_bytes(ssv_tree(kind_set(sc, kind)))
     return files
 
 
@@ -438,7 +464,8 @@ def generate_study(default_regime: str = "dynamic", **kw) -> dict[str, bytes]:
     """The files of a study archive: its ``SystemStructure.ssd`` and the shared regime sets it binds."""
     files = {"SystemStructure.ssd": to_bytes(study_ssd_tree(default_regime, **kw))}
     for regime in STUDY_REGIMES:
-        files[f"{regime}.ssv"] = to_bytes(ssv_tree(scenarios()[regime]))
+        for kind in SET_KINDS:
+            files[set_file(regime, kind)] = to_bytes(ssv_tree(kind_set(scenarios()[regime], kind)))
     return files
 
 
@@ -470,28 +497,25 @@ def validate(path: Path) -> None:
 
 
 def check_bindings(model_descriptions: dict[str, object]) -> list[str]:
-    """Problems of the parameter sets against the FMUs' model descriptions (by component name).
-
-    Each name of a set must be a parameter (or input) of at least one component, and of no
-    component other than those it is meant for (see the module docstring).
-    """
-    meant = {"q0": None}  # applies to every component that has it
+    """Problems of the parameter sets against the FMUs' model descriptions (variable names by
+    component name): every name of a set must be a variable of every component that binds it,
+    and every variable the scenario sets must reach some component."""
     problems = []
     comps = components()
     for sc in scenarios().values():
-        plant_names = {n for n, _, _ in parameter_values(Scenario("", "", sc.plant, {}))}
-        est_names = {n for n, _, _ in parameter_values(Scenario("", "", {}, sc.estimators))}
-        for name in sorted(plant_names | est_names):
-            have = [c.name for c in comps if c.name in model_descriptions and name in model_descriptions[c.name]]
-            if not have:
-                problems.append(f"{sc.name}.ssv: {name} is a variable of no component")
+        reached = set()
+        for c in comps:
+            names = model_descriptions.get(c.name)
+            if names is None:
                 continue
-            if name.split("[")[0] in meant:
-                continue
-            intended = {"plant"} if name in plant_names else set(ESTIMATORS)
-            wrong = [h for h in have if h not in intended]
-            if wrong:
-                problems.append(f"{sc.name}.ssv: {name} would also be applied to {', '.join(wrong)}")
+            for name, _, _ in parameter_values(kind_set(sc, set_kind(c))):
+                if name in names:
+                    reached.add(name)
+                else:
+                    problems.append(f"{set_file(sc.name, set_kind(c))}: {name} is not a variable of {c.name}")
+        for name, _, _ in parameter_values(sc):
+            if name not in reached:
+                problems.append(f"{sc.name}: {name} is a variable of no component")
     return problems
 
 

@@ -63,9 +63,13 @@ def test_step_size_hints_and_default_experiment():
 
 
 def test_parameter_sets_of_the_scenarios():
-    def values(name):
-        root = etree.parse(str(ssp_gen.SSP_DIR / f"{name}.ssv")).getroot()
-        return {p.get("name"): p[0].get("value") for p in root.iterfind(".//ssv:Parameter", ssp_gen.NS)}
+    def values(name):   # the scenario's three files together: the plant's, the estimators', the filters'
+        out = {}
+        for kind in ssp_gen.SET_KINDS:
+            root = etree.parse(str(ssp_gen.SSP_DIR / ssp_gen.set_file(name, kind))).getroot()
+            assert root.get("name") == name
+            out.update({p.get("name"): p[0].get("value") for p in root.iterfind(".//ssv:Parameter", ssp_gen.NS)})
+        return out
 
     dyn, nom = values("dynamic"), values("nominal")
     assert [float(dyn[f"omega0[{i}]"]) for i in (1, 2, 3)] == [0.22, 0.24, 0.24]
@@ -83,7 +87,8 @@ def test_packed_archive_holds_ssd_ssv_and_fmus(system):
     with zipfile.ZipFile(system.ssp("nominal")) as zf:
         names = set(zf.namelist())
         ssd = etree.fromstring(zf.read("SystemStructure.ssd"))
-    assert {"SystemStructure.ssd", *(f"{s}.ssv" for s in ssp_gen.SCENARIO_ORDER)} <= names
+    assert {"SystemStructure.ssd", *(ssp_gen.set_file(s, k) for s in ssp_gen.SCENARIO_ORDER
+                                     for k in ssp_gen.SET_KINDS)} <= names
     assert {f"resources/{system.fmus[c.model_identifier].name}" for c in ssp_gen.components()
             if c.name in system.components} <= names
     # the archive's default (first) parameter set is its scenario
@@ -184,7 +189,9 @@ def test_study_system_parameter_sets():
         if name in ("plant", *ssp_gen.ESTIMATORS) or name in ("discretization_determined", "extrapolation_determined",
                                                               "propagation_determined"):
             # the shared regime sets, the default (dynamic) first
-            assert [b.get("source") for b in binds] == ["dynamic.ssv", "nominal.ssv"], name
+            kind = "plant" if name == "plant" else "filters" if name.startswith("usque") else "estimators"
+            assert [b.get("source") for b in binds] == [ssp_gen.set_file(r, kind) for r in ("dynamic", "nominal")], \
+                name
             assert own == {"dynamic": None, "nominal": None}
             continue
         # inline sets named as the regimes, dynamic first
@@ -222,14 +229,15 @@ def test_study_archive(full_system, tmp_path):
     with zipfile.ZipFile(ssp) as zf:
         names = set(zf.namelist())
         ssd = etree.fromstring(zf.read("SystemStructure.ssd"))
-    assert names == {"SystemStructure.ssd", "dynamic.ssv", "nominal.ssv",
-                     *(c.source for c in ssp_gen.components())}
+    assert names == {"SystemStructure.ssd", *(ssp_gen.set_file(r, k) for r in ssp_gen.STUDY_REGIMES
+                                              for k in ssp_gen.SET_KINDS), *(c.source for c in ssp_gen.components())}
     assert ssd.get("name") == "cubesat_lct_study"
     # the archive's regime is every component's first (default) set
     for comp in ssd.iterfind(".//ssd:Component", ssp_gen.NS):
         first = comp.find("ssd:ParameterBindings/ssd:ParameterBinding", ssp_gen.NS)
         ps = first.find("ssd:ParameterValues/ssv:ParameterSet", ssp_gen.NS)
-        assert (first.get("source") if ps is None else ps.get("name")) in ("nominal.ssv", "nominal")
+        assert (first.get("source") if ps is None else ps.get("name")) in (
+            *(ssp_gen.set_file("nominal", k) for k in ssp_gen.SET_KINDS), "nominal")
     # fmpy reads (and schema-checks) it, inline sets included
     system = read_ssd(str(ssp), validate=True).system
     usque_nr = next(e for e in system.elements if e.name == "usque_noreset")
