@@ -97,7 +97,8 @@ class Task:
         return [View(self.name, self.kind, {c: c for c in comps if c != "plant"}, list(self.figures))]
 
 
-_CONVERGENCE_COLUMNS = {"usque": ("dp_norm", "sigma_att", "sigma_bias"), "usquesd": ("dp_norm", "sigma_att", "sigma_omega")}
+_CONVERGENCE_COLUMNS = {"usque": ("dp_norm", "sigma_att", "sigma_bias"),
+                        "usquesd": ("dp_norm", "sigma_att", "sigma_omega")}
 
 
 def study_outputs(estimators: dict[str, str], convergence: list[str]) -> list[str]:
@@ -297,7 +298,8 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None, csv
             last[0] = t
 
     cfg = RunConfig(Path(task.ssp), scenario=task.scenario, stop_time_s=task.stop_time_s,
-                    start_time_s=task.start_time_s, components=task.components, overrides=task.overrides, periods_s=task.periods_s,
+                    start_time_s=task.start_time_s, components=task.components, overrides=task.overrides,
+                    periods_s=task.periods_s,
                     progress=progress, workers=task.workers, outputs=task.outputs)
     data_path = runs / f"{task.name}.parquet"
     wall0 = time.perf_counter()
@@ -317,7 +319,8 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None, csv
             message = str(outcome.error)
         summary = {"task": asdict(task), "status": outcome.status, "error": message, "meta": plan.meta,
                    "rows": outcome.rows, "last_time_s": outcome.last_time_s, "data": {"file": data_path.name}}
-        summary["files"] = {"data": str(data_path), "json": str(results.write_json(runs / f"{task.name}.json", summary)),
+        js = results.write_json(runs / f"{task.name}.json", summary)
+        summary["files"] = {"data": str(data_path), "json": str(js),
                             "timing": str(results.write_json(runs / f"{task.name}.timing.json", outcome.timing))}
         return {v.name: dict(summary) for v in views}
     timing_run = outcome.timing

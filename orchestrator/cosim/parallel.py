@@ -344,9 +344,9 @@ def _child(job: str, g: int, crumb_path: str, fds: list[int]) -> None:  # pragma
         os._exit(1)
     except BaseException as err:  # noqa: BLE001 - reported to the supervisor, which names it
         comp, call, t = algorithm.read_crumb(int(crumb[0]), int(crumb[1]), plan)
-        result = {"ok": False, "error": {"message": f"{comp or plan.groups[g][0]}: {type(err).__name__} in {call or 'the master'}"
-                                                    f" at t = {t:.6f} s: {err}",
-                                         "component": comp, "call": call or "master", "time_s": t}}
+        where = f"{comp or plan.groups[g][0]}: {type(err).__name__} in {call or 'the master'} at t = {t:.6f} s"
+        result = {"ok": False, "error": {"message": f"{where}: {err}", "component": comp, "call": call or "master",
+                                         "time_s": t}}
     finally:
         link.end_feeds()
         for i in instances:

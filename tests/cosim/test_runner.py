@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from fmu_fixtures import build_swap_estimator
+
 from orchestrator import ssp_pack
 from orchestrator.cli import main
 from orchestrator.cosim import ssp_loader

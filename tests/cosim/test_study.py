@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from orchestrator import metrics
-from orchestrator.results import RunData
 from orchestrator.master import RunConfig, run
+from orchestrator.results import RunData
 
 pytestmark = pytest.mark.fmu
 
