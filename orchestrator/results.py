@@ -47,7 +47,7 @@ def _jsonable(x):
     if isinstance(x, np.ndarray):
         return _jsonable(x.tolist())
     if isinstance(x, np.generic):
-        return x.item()
+        return _jsonable(x.item())
     if isinstance(x, Path):
         return str(x)
     if isinstance(x, float) and not np.isfinite(x):

@@ -28,10 +28,11 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
 
+from orchestrator import ssp_gen
 from orchestrator.cosim.ssp_loader import SspError, SystemXml
 
-TICK = Fraction(1, 1_000_000)
-TICK_S = 1e-6
+TICK = ssp_gen.TICK_S          # a Fraction: 1 µs (ICD)
+TICK_S = float(TICK)
 INT32 = (-(2 ** 31), 2 ** 31 - 1)
 
 
@@ -95,10 +96,10 @@ class Plan:
 def ticks(seconds: float, what: str) -> int:
     if not math.isfinite(seconds) or seconds <= 0:
         raise SspError(f"{what}: {seconds!r} s is not a positive finite step size")
-    f = Fraction(str(seconds)) / TICK
-    if f.denominator != 1:
-        raise SspError(f"{what}: {seconds!r} s is not a whole number of 1 µs ticks")
-    return int(f)
+    try:
+        return ssp_gen.ticks(seconds)
+    except ValueError:
+        raise SspError(f"{what}: {seconds!r} s is not a whole number of 1 µs ticks") from None
 
 
 def parse_value(var, text, where: str):
