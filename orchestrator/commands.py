@@ -160,7 +160,7 @@ def run_run(args) -> int:
     for f, row in r.get("table3", {}).items():
         print(f"{f}: RMSE dp_norm {row['rmse_dp_norm_deg']:.4g} deg, true theta {row['rmse_theta_deg']:.4g} deg, "
               f"converged after {row['convergence_time_s']:.0f} s")
-    rtf = r["timing"].get("real_time_factor")
+    rtf = r["timing"].get("real_time_factor") or float("inf")
     size = Path(r["files"]["data"]).stat().st_size
     print(f"{r['rows']} rows, real-time factor {rtf:.0f}, {size / 1e6:.1f} MB "
           f"({size / 1e3 / (r['rows'] * r['meta']['record_period_s']):.1f} kB per simulated second); "

@@ -140,16 +140,17 @@ def write_rows(path: Path, columns: list[str], rows: np.ndarray) -> Path:
     return w.close()
 
 
-def write_csv(data_path: Path, csv_path: Path, period_s: float, columns: list[str] | None = None) -> Path:
-    """The run's columns thinned to one row every ``period_s`` (by the ``time`` column), row group
-    by row group."""
+def write_csv(data_path: Path, csv_path: Path, period_s: float, columns: list[str] | None = None,
+              names: list[str] | None = None) -> Path:
+    """The data file's ``columns`` (default all) thinned to one row every ``period_s`` (by the
+    ``time`` column), row group by row group; ``names``: their header (default the columns')."""
     import pyarrow.parquet as pq
 
     pf = pq.ParquetFile(str(data_path))
     columns = columns or pf.schema_arrow.names
     t_next = None
     with open(csv_path, "w") as f:
-        f.write(",".join(columns) + "\n")
+        f.write(",".join(names or columns) + "\n")
         for k in range(pf.num_row_groups):
             tab = pf.read_row_group(k, columns=columns)
             rows = np.column_stack([tab.column(c).to_numpy() for c in columns])

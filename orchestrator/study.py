@@ -364,7 +364,7 @@ def run_task(task: dict, out_dir: str, window_s: float, progress_queue=None, csv
         # the file is the same for the same seed)
         if csv_period_s:
             paths["csv"] = results.write_csv(data_path, runs / f"{view.name}.csv", csv_period_s,
-                                             columns=None if identity else list(mapping.values()))
+                                             columns=list(mapping.values()), names=list(mapping))
         figs = {}
         for f in view.figures:
             num = int(f[3:])
