@@ -63,7 +63,7 @@ def main(argv=None) -> int:
     samples = []
 
     def sample(t):
-        if not samples or t >= samples[-1]["t_s"] + 900.0 or t >= stop:
+        if not samples or t >= samples[-1]["t_s"] + 900.0 or t >= stop - 1e-3:   # (t is k * step, rounded)
             kids = children(os.getpid())
             samples.append({"t_s": t, "wall_s": time.perf_counter() - t0, "supervisor_mib": rss_mib(os.getpid()),
                             "stepping_mib": [rss_mib(k) for k in kids]})

@@ -3,9 +3,10 @@
 The default study is two 800 s runs, ``study_dynamic`` and ``study_nominal``, each over the study
 system of ``orchestrator.ssp_gen.study_components`` (``fmus/study_<regime>.ssp``): one plant and
 every estimator instance the paper's tables need (with ``parts`` > 1 in :func:`plan`, a regime's
-instances are dealt to that many runs instead, see :func:`_split_views`). Each run's recording is
-then read as several *views*, each the columns of one set of components under the estimators' own names, and each
-written and evaluated exactly as a separate run of the standard system would be:
+instances are dealt to that many runs instead, see :func:`_split_views`). Each run's rows are
+streamed into ``runs/<run>.parquet`` (:mod:`orchestrator.results`), which is then read as several
+*views*, each the columns of one set of components under the estimators' own names (its
+``runs/<view>.json`` lists them), evaluated exactly as a separate run of the standard system would be:
 
 - ``dynamic``, ``nominal``: the five estimators fed with the truth (Table 4, Figures 7, 8, 11, 12);
 - ``dynamic_determined``, ``nominal_determined``: the ``<estimator>_determined`` instances fed with
