@@ -63,7 +63,8 @@ def main(argv=None) -> int:
     samples = []
 
     def sample(t):
-        if not samples or t >= samples[-1]["t_s"] + 900.0 or t >= stop - 1e-3:   # (t is k * step, rounded)
+        # (progress comes about once per simulated second: the last call is within 2 s of the end)
+        if not samples or t >= samples[-1]["t_s"] + 900.0 or t >= stop - 2.0 > samples[-1]["t_s"]:
             kids = children(os.getpid())
             samples.append({"t_s": t, "wall_s": time.perf_counter() - t0, "supervisor_mib": rss_mib(os.getpid()),
                             "stepping_mib": [rss_mib(k) for k in kids]})

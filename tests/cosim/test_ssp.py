@@ -102,6 +102,13 @@ def test_bindings_reach_only_the_components_they_are_meant_for(full_system):
     mds = {c.name: {v.name for v in read_model_description(str(full_system.fmus[c.model_identifier])).modelVariables}
            for c in ssp_gen.components()}
     assert ssp_gen.check_bindings(mds) == []
+    # a name a binding component lacks is reported (a tool would have to ignore it)
+    broken = {**mds, "discretization": mds["discretization"] - {"reset"}}
+    assert ssp_gen.check_bindings(broken) == ["dynamic_estimators.ssv: reset is not a variable of discretization",
+                                              "convergence_dynamic_estimators.ssv: reset is not a variable of "
+                                              "discretization", "nominal_estimators.ssv: reset is not a variable of "
+                                              "discretization", "convergence_nominal_estimators.ssv: reset is not a "
+                                              "variable of discretization"]
 
 
 def test_fmu_default_experiments_carry_the_same_step_sizes_as_the_hints(full_system):
