@@ -330,3 +330,14 @@ class _no_exit:
             sys.stderr.write(str(exc.code) + "\n")
             return True
         return False
+
+
+def test_an_ssd_beside_its_fmus_runs_like_its_archive(small_ssp, tmp_path, capsys):
+    folder = tmp_path / "system"
+    with zipfile.ZipFile(small_ssp) as zf:
+        zf.extractall(folder)
+    for name, path in (("ssd", folder / "SystemStructure.ssd"), ("ssp", small_ssp)):
+        assert main(["run", str(path), "--duration", "1", "--window", "0", "--out", str(tmp_path / name)]) == 0
+    a = RunData.load(tmp_path / "ssd" / "runs" / "SystemStructure.json")
+    b = RunData.load(tmp_path / "ssp" / "runs" / "small.json")
+    assert a.columns == b.columns and np.array_equal(a.rows, b.rows) and len(a) == 201
