@@ -35,8 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROWS_PER_GROUP = 8192
-"""Rows per Parquet row group (41 s of a 200 Hz recording); the unit a writer keeps in memory."""
+ROWS_PER_GROUP = 16384
+"""Rows per Parquet row group (82 s of a 200 Hz recording); the unit a writer keeps in memory. The
+writer also keeps each row group's metadata for the file's footer (about 60 kB for 75 columns):
+with 8192 rows that grew the writer by 5 MiB per simulated hour, with 16384 by half that."""
 
 
 def _jsonable(x):
@@ -88,7 +90,7 @@ class RunWriter:
         self._group = rows_per_group
         self._buf = np.empty((rows_per_group, len(self.columns)))
         self._n = 0
-        self._queue: queue.Queue = queue.Queue(maxsize=2)
+        self._queue: queue.Queue = queue.Queue(maxsize=1)
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._drain, daemon=True)
         self._thread.start()
