@@ -28,7 +28,7 @@ def _run_build(args) -> int:
 
 def _configure_check(p):
     p.add_argument("paths", nargs="*", type=Path,
-                   help="FMU files to check (default: every .fmu in fmus/, built first if needed)")
+                   help="FMU files to check (default: every .fmu in fmus/ and fmus/native/, built first if needed)")
     p.add_argument("--timeout", type=float, default=300.0, help="seconds allowed per FMU (default 300)")
 
 
@@ -39,7 +39,7 @@ def _run_check(args) -> int:
     paths = args.paths
     if not paths:
         build_all(echo=lambda *_: None)
-        paths = sorted(FMU_DIR.glob("*.fmu"))
+        paths = sorted(FMU_DIR.glob("*.fmu")) + sorted((FMU_DIR / "native").glob("*.fmu"))
     missing = [p for p in paths if not p.is_file()]
     if missing:
         print(f"error: no such FMU file: {', '.join(map(str, missing))}", file=sys.stderr)
@@ -53,10 +53,24 @@ def _run_check(args) -> int:
     return 1 if failed else 0
 
 
+def _configure_runtime(p):
+    from orchestrator import runtime
+
+    runtime.configure(p)
+
+
+def _run_runtime(args) -> int:
+    from orchestrator import runtime
+
+    return runtime.run(args)
+
+
 COMMANDS = {
     "build": ("build every FMU of the project and pack the .ssp archives into fmus/", _configure_build, _run_build),
     "check": ("check FMUs in isolation (validation, lifecycle, independence, reset, bad input)",
               _configure_check, _run_check),
+    "runtime": ("prepare a folder with what tools outside Python need to run the FMUs; print the lines to set",
+                _configure_runtime, _run_runtime),
 }
 
 

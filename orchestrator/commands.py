@@ -46,6 +46,9 @@ def _common(p, default_out, duration_default=800.0):
                    help="convergence window excluded from RMSEs, s (default 200, or less for short runs)")
     p.add_argument("--out", type=Path, default=ROOT / default_out, help=f"output folder (default {default_out}/)")
     p.add_argument("--no-build", action="store_true", help="use the FMUs in fmus/ as they are")
+    p.add_argument("--native", action="store_true",
+                   help="run the estimators' native C FMUs (fmus/native/, the *_native.ssp archives) instead of the "
+                        "Python ones")
 
 
 def _check_args(args, duration) -> float:
@@ -130,12 +133,19 @@ def run_run(args) -> int:
     if args.system is None:
         scenario = args.scenario or "dynamic"
         system = _prepare(args) / f"{scenario}.ssp"
+        if args.native:
+            from orchestrator.native import native_ssp
+
+            system = native_ssp(system)
         parameter_set = args.parameter_set or scenario
         duration = duration or ssp_gen.STOP_TIME_S
         kind = "convergence" if scenario.startswith("convergence") else "table4"
     else:
         if args.scenario is not None:
             raise SystemExit("error: --scenario names one of the project's systems; with SYSTEM use --parameter-set")
+        if args.native:
+            raise SystemExit("error: --native picks the project's native archives (fmus/*_native.ssp); a SYSTEM "
+                             "carries its own FMUs")
         system, parameter_set, kind = args.system, args.parameter_set, "table4"
     components = None
     if args.estimators is not None:
@@ -199,6 +209,10 @@ def run_study(args) -> int:
                        args.plant_step, determined_table=not args.no_determined,
                        consistent_table=args.consistent, separate=args.separate,
                        parts=args.parts, all_outputs=args.all_outputs)
+    from orchestrator import native
+
+    if args.native:
+        native.use_native(tasks)
     results = study.run_study(tasks, args.out, args.window, jobs=args.jobs)
     if args.separate:
         system = ("`ssp/SystemStructure.ssd` (the plant and the five estimators), one run per result "
@@ -226,6 +240,7 @@ def run_study(args) -> int:
                      "`ssp/nominal.ssv` "
                      "(ω0 = [0.01, 0.01, 0.01] rad/s, Eq. 4 pointing), q0 = [0, 0, 0, 1]; convergence results with "
                      "`reset = false`",
+        "estimator implementation": native.implementation(tasks[0].ssp),
         "wall time of the study": f"{time.perf_counter() - t0:.1f} s",
     }
     path = report.write_report(args.out, results, setup)
