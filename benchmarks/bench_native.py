@@ -202,21 +202,18 @@ def where_time_goes(out: Path, study_wall_s: float, ssp: str) -> dict:
 
 
 def recording_write_s(out: Path, regime: str) -> float:
-    """Seconds to write one regime's result files again (``.npz``, ``.csv``, ``.json``), from the
-    recordings the study wrote: an upper bound of the study's own writing (it compresses the plant
-    columns the views share once)."""
+    """Seconds to write one regime's run file again (``runs/study_<regime>.parquet``) from the one
+    the study wrote (the study writes it while the run goes, in a thread of its own)."""
     import tempfile
 
-    from orchestrator import recorder
+    from orchestrator import results
 
-    total = 0.0
+    data = results.RunData.load(out / "runs" / f"study_{regime}.parquet")
+    rows = data.rows
     with tempfile.TemporaryDirectory() as tmp:
-        for view in (regime, f"{regime}_determined", f"convergence_{regime}"):
-            data = recorder.RunData.load(out / "runs" / f"{view}.npz")
-            t0 = time.perf_counter()
-            recorder.write_run(Path(tmp), view, data.columns, data.rows, data.summary, {}, 0.005)
-            total += time.perf_counter() - t0
-    return total
+        t0 = time.perf_counter()
+        results.write_rows(Path(tmp) / "run.parquet", data.columns, rows)
+        return time.perf_counter() - t0
 
 
 def per_component(out: Path) -> dict:
