@@ -13,19 +13,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-PAPER_TABLE4 = {
-    # ||RMSE q_err|| dynamic, nominal; RMSE theta_vect [deg] dynamic, nominal (paper Table 4)
-    "discretization": (6.2262e-2, 3.0998e-3, 7.1392, 0.3552),
-    "extrapolation": (1.0161e-2, 3.9099e-3, 0.6264, 0.4480),
-    "propagation": (2.9049e-4, 2.4878e-3, 0.0332, 0.2850),
-    "usque": (1.0634e-4, 1.1239e-4, 0.0123, 0.0129),
-    "usquesd": (1.0820e-4, 1.1460e-4, 0.0124, 0.0131),
-}
-PAPER_TABLE3 = {"usque": (2.0583e-4, 1.1239e-4), "usquesd": (1.8022e-3, 1.8698e-3)}  # deg, dynamic, nominal
-PAPER_CONVERGENCE_S = {"usque": {"dynamic": 50.0, "nominal": 140.0}, "usquesd": {"dynamic": 50.0, "nominal": 160.0}}
-PAPER_PERCENT_THETA = {"dynamic": 0.17, "nominal": 3.63}
-PAPER_WALL_US = {"usque": 20.0 / 160_000 * 1e6, "usquesd": 300.0 / 160_000 * 1e6}
-"""The paper's MATLAB tic-toc: ~20 s and ~300 s for an 800 s run at 200 Hz (160 000 steps)."""
+
+from orchestrator import paper
+
 NAMES = {"discretization": "Discretization", "extrapolation": "Linear extrapolation",
          "propagation": "Quaternion propagation", "usque": "USQUE filter", "usquesd": "USQUESD filter"}
 REGIMES = ("dynamic", "nominal")
@@ -90,14 +80,13 @@ def table4_md(results: dict, knowledge_suffix: str = "") -> tuple[str, list[str]
     far = []
     for e in NAMES:
         cells = []
-        paper = PAPER_TABLE4[e]
         have = False
-        for metric, off in (("rmse_q_err_norm", 0), ("rmse_theta_deg", 2)):
-            for k, regime in enumerate(REGIMES):
+        for metric in ("rmse_q_err_norm", "rmse_theta_deg"):
+            for regime in REGIMES:
                 r = runs[regime]
                 ours = r.get("table4", {}).get(e, {}).get(metric) if r else None
                 have |= ours is not None
-                p = paper[off + k]
+                p = paper.table4()[e][f"{metric}_{regime}"]
                 cells.append(f"{_f(ours)} / {_f(p)} / {_ratio(ours, p)}")
                 if _far(ours, p):
                     far.append(e)
@@ -115,7 +104,8 @@ def percent_theta_md(results: dict, suffix: str = "") -> str:
             vals.append(r.get("table4", {}).get(e, {}).get("percent_theta") if r else None)
         if any(v is not None for v in vals):
             lines.append(f"| {NAMES[e]} | {_f(vals[0], 3)} % | {_f(vals[1], 3)} % |")
-    lines.append(f"| paper, USQUE | {PAPER_PERCENT_THETA['dynamic']} % | {PAPER_PERCENT_THETA['nominal']} % |")
+    for e, by_regime in paper.percent_theta().items():
+        lines.append(f"| paper, {NAMES[e]} | {by_regime['dynamic']:g} % | {by_regime['nominal']:g} % |")
     return "\n".join(lines)
 
 
@@ -124,15 +114,15 @@ def table3_md(results: dict) -> tuple[str, list[str]]:
              "| convergence time [s] ours | paper |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     far = []
     for f in ("usque", "usquesd"):
-        for k, regime in enumerate(REGIMES):
+        for regime in REGIMES:
             r = results.get(f"convergence_{regime}")
             row = r.get("table3", {}).get(f) if r else None
             if not row:
                 continue
-            p = PAPER_TABLE3[f][k]
+            p = paper.table3()[f][regime]["rmse_dp_norm_deg"]
             lines.append(f"| {NAMES[f]} | {regime} | {_f(row['rmse_dp_norm_deg'])} | {_f(p)} | "
                          f"{_ratio(row['rmse_dp_norm_deg'], p)} | {_f(row['rmse_theta_deg'])} | "
-                         f"{_f(row['convergence_time_s'], 3)} | {PAPER_CONVERGENCE_S[f][regime]:.0f} |")
+                         f"{_f(row['convergence_time_s'], 3)} | {paper.table3()[f][regime]['convergence_time_s']:.0f} |")
             if _far(row["rmse_dp_norm_deg"], p):
                 far.append(f)
     return "\n".join(lines), sorted(set(far))
@@ -147,9 +137,9 @@ def wall_md(results: dict) -> str:
         if not r or "timing" not in r:
             continue
         for name, w in r["timing"]["wall_per_step_us"].items():
-            p = PAPER_WALL_US.get(name)
-            paper = f"{p:.0f}" if p else "–"
-            lines.append(f"| {name} | {regime} | {w['do_step_us']:.1f} | {w['total_us']:.1f} | {paper} |")
+            p = paper.wall_per_step_us().get(name)
+            paper_us = f"{p:.0f}" if p else "–"
+            lines.append(f"| {name} | {regime} | {w['do_step_us']:.1f} | {w['total_us']:.1f} | {paper_us} |")
         t = r["timing"]
         if "run_wall_per_step_us" in t:  # a study-system run: all its instances
             total = sum(w["total_us"] for w in t["run_wall_per_step_us"].values())
@@ -272,12 +262,14 @@ def table4_text(results: dict, suffix: str = "") -> str:
         if all(v is None for v in vals):
             continue
         lines.append(f"{name:<24}" + "".join(f"{_f(v):>{w}}" for v, w in zip(vals, (18, 12, 17, 12))))
-        p = PAPER_TABLE4[e]
+        p = [paper.table4()[e][f"{m}_{r}"] for m in ("rmse_q_err_norm", "rmse_theta_deg") for r in REGIMES]
         lines.append(f"{'  paper':<24}" + "".join(f"{_f(v):>{w}}" for v, w in zip(p, (18, 12, 17, 12))))
     return "\n".join(lines)
 
-PAPER_ORDER = {r: sorted(NAMES, key=lambda e: -PAPER_TABLE4[e][2 + k]) for k, r in enumerate(REGIMES)}
-"""Table 4's algorithms from the largest to the smallest RMSE of theta_vect, per regime."""
+
+def paper_order(regime: str) -> list[str]:
+    """Table 4's algorithms from the largest to the smallest RMSE of theta_vect in ``regime``."""
+    return sorted(NAMES, key=lambda e: -paper.table4()[e][f"rmse_theta_deg_{regime}"])
 
 
 def physics_md(results: dict, suffix: str = "") -> str:
@@ -294,9 +286,9 @@ def physics_md(results: dict, suffix: str = "") -> str:
         ratios = {f: th["discretization"] / th[f] for f in ("usque", "usquesd") if f in th}
         ok = all(x >= 10.0 for x in ratios.values())
         ours = sorted(th, key=lambda e: -th[e])
-        paper = [e for e in PAPER_ORDER[regime] if e in th]
+        order = [e for e in paper_order(regime) if e in th]
         lines.append(f"| {regime} | {_f(ratios.get('usque'), 3)} | {_f(ratios.get('usquesd'), 3)} | "
-                     f"{'yes' if ok else 'no'} | {' > '.join(ours)} | {' > '.join(paper)} |")
+                     f"{'yes' if ok else 'no'} | {' > '.join(ours)} | {' > '.join(order)} |")
         if not ok and "propagation" in th and suffix == "_determined":
             notes.append(
                 f"- **{regime}, filters < 10× better than discretization**: each estimator restarts every second "
@@ -314,7 +306,7 @@ def physics_md(results: dict, suffix: str = "") -> str:
                 f"can be at most {_f(th['discretization'] / th['propagation'], 3)}× better than discretization. "
                 "The paper's ratio needs a satellite that turns ten times faster in this window than ours "
                 "(its discretization errors, 7.1° and 0.36°, mean ~0.2 and ~0.01 rad/s at 200–800 s).")
-        if ours != paper:
+        if ours != order:
             notes.append(
                 f"- **{regime}, order differs from Table 4**: ours is {' > '.join(ours)}. "
                 + ("Linear extrapolation beats the gyro-based estimates because the motion is smooth at the 1 s "

@@ -57,6 +57,8 @@ from pathlib import Path
 
 from lxml import etree
 
+from orchestrator import paper
+
 ROOT = Path(__file__).resolve().parent.parent
 SSP_DIR = ROOT / "ssp"
 
@@ -70,7 +72,7 @@ OSP_ANNOTATION_TYPE = "com.opensimulationplatform"
 TICK_S = Fraction(1, 1_000_000)
 """The master's time base (ICD: 1 tick = 1 µs); every period is a whole number of ticks."""
 
-STOP_TIME_S = 800.0
+STOP_TIME_S = paper.stop_time_s()
 DEFAULT_PERIOD_S = 0.005
 
 
@@ -220,21 +222,8 @@ class Scenario:
 
 
 def _plant_regimes() -> dict[str, dict]:
-    """Plant parameter values per regime: the plant's own ``plant_src.scenarios`` when it exists.
-
-    The fallback is the paper's scenario section (dynamic: omega0 = [0.22, 0.24, 0.24] rad/s,
-    detumbling; nominal: omega0 = [0.01, 0.01, 0.01] rad/s, wheel pointing law; both from
-    q0 = [0, 0, 0, 1]).
-    """
-    regimes = {
-        "dynamic": {"q0": [0.0, 0.0, 0.0, 1.0], "omega0": [0.22, 0.24, 0.24], "control_mode": 2},
-        "nominal": {"q0": [0.0, 0.0, 0.0, 1.0], "omega0": [0.01, 0.01, 0.01], "control_mode": 1},
-    }
-    try:
-        from plant_src.scenarios import scenario as plant_scenario
-    except ImportError:
-        return regimes
-    return {name: plant_scenario(name) for name in regimes}
+    """Plant parameter values per regime, from the paper's scenarios in ``data/paper/scenarios.toml``."""
+    return {name: paper.scenario(name) for name in paper.REGIMES}
 
 
 REGIME_CODE = {"dynamic": 0, "nominal": 1}
@@ -244,7 +233,7 @@ DEFAULT_SEED = 1
 
 
 SCENARIO_PLANT_EXTRA: dict[str, dict] = {
-    # Plant values the study adds to ``plant_src.scenarios`` (none today). The dynamic regime is
+    # Plant values the study adds to the paper's scenarios (none today). The dynamic regime is
     # the plant's own detumbling mode: B-dot on the magnetorquers plus wheel rate damping at the
     # plant's default gain (0.006 1/s), which brings |omega| below 0.01 rad/s after ~560 s — the
     # time scale of the paper's Figure 7 ("lower than 1e-2 rad/s after about 800 s"). B-dot alone

@@ -156,15 +156,16 @@ def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_S
         for k, part in enumerate(bins):
             used = {c for v in part for c in v.components}
             comps = ["plant"] + [c for c in ssp_gen.study_component_names() if c in used]
-            overrides = {"plant": {"seed": int(seed), "adcs_knowledge": ssp_gen.KNOWLEDGE_CODE[knowledge]}}
+            overrides = _plant_overrides(seed, knowledge)
             for c in comps:
                 comp = by_name[c]
-                if not comp.is_filter:
-                    continue
-                ov = {"tuning": ssp_gen.TUNING_CODE["consistent" if comp.variant == "consistent" else tuning]}
-                if knowledge == "determined" or comp.variant == "determined":
+                ov = {}
+                if comp.is_filter and tuning != "paper" and comp.variant != "consistent":
+                    ov["tuning"] = ssp_gen.TUNING_CODE[tuning]
+                if comp.is_filter and knowledge == "determined" and comp.variant != "determined":
                     ov["sigma_reset_att"] = ADCS_KNOWLEDGE_ERROR_RAD
-                overrides[c] = ov
+                if ov:
+                    overrides[c] = ov
             name = f"study_{regime}" if len(bins) == 1 else f"study_{regime}_{k + 1}"
             outputs = None if all_outputs else study_outputs(
                 {c: by_name[c].estimator for c in comps if c != "plant"},
@@ -173,6 +174,17 @@ def plan(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.DEFAULT_S
                               comps, overrides, duration_s, periods, [], "study", [asdict(v) for v in part],
                               outputs=outputs))
     return tasks
+
+
+def _plant_overrides(seed: int, knowledge: str) -> dict:
+    """The plant's values beyond what the scenario's parameter set binds (its seed is
+    ``ssp_gen.DEFAULT_SEED`` and its ``adcs_knowledge`` the truth): only those that differ."""
+    plant = {}
+    if int(seed) != ssp_gen.DEFAULT_SEED:
+        plant["seed"] = int(seed)
+    if knowledge != "truth":
+        plant["adcs_knowledge"] = ssp_gen.KNOWLEDGE_CODE[knowledge]
+    return {"plant": plant} if plant else {}
 
 
 def _split_views(views: list[View], parts: int) -> list[list[View]]:
@@ -218,11 +230,13 @@ def plan_separate(ssp_dir: Path, duration_s: float = 800.0, seed: int = ssp_gen.
     tasks = []
 
     def overrides(kn: str, tun: str = tuning) -> dict:
-        ov = {"plant": {"seed": int(seed), "adcs_knowledge": ssp_gen.KNOWLEDGE_CODE[kn]},
-              "*": {"tuning": ssp_gen.TUNING_CODE[tun]}}
+        ov = _plant_overrides(seed, kn)
+        every = {}
+        if tun != "paper":
+            every["tuning"] = ssp_gen.TUNING_CODE[tun]
         if kn == "determined":
-            ov["*"]["sigma_reset_att"] = ADCS_KNOWLEDGE_ERROR_RAD
-        return ov
+            every["sigma_reset_att"] = ADCS_KNOWLEDGE_ERROR_RAD
+        return {**ov, "*": every} if every else ov
 
     knowledges = [knowledge] + (["determined"] if determined_table and knowledge == "truth" else [])
     for kn in knowledges:

@@ -90,8 +90,14 @@ def test_plan_runs_only_the_instances_the_results_need(ssp_dir):
     assert {v.name: v.components for v in t.result_views()} == {
         "dynamic": {"usque": "usque"}, "dynamic_determined": {"usque_determined": "usque"},
         "dynamic_consistent": {"usque_consistent": "usque"}, "convergence_dynamic": {"usque_noreset": "usque"}}
-    assert t.overrides["usque_determined"]["sigma_reset_att"] == study.ADCS_KNOWLEDGE_ERROR_RAD
-    assert t.overrides["usque_consistent"]["tuning"] == 1 and t.overrides["usque"]["tuning"] == 0
+    # the study system's parameter sets bind the seed, the tunings and the determined instances'
+    # reset uncertainty: the plan re-applies none of them
+    assert t.overrides == {}
+    own = {c.name: dict(c.own_parameters) for c in ssp_gen.study_components()}
+    assert own["usque_determined"] == {"sigma_reset_att": study.ADCS_KNOWLEDGE_ERROR_RAD}
+    assert own["usque_consistent"] == {"tuning": 1}
+    (t,) = study.plan(ssp_dir, estimators=["usque"], regimes=("dynamic",), seed=ssp_gen.DEFAULT_SEED + 1)
+    assert t.overrides == {"plant": {"seed": ssp_gen.DEFAULT_SEED + 1}}
     # the determined knowledge for the main table: the plant sends its determination, every filter
     # takes the knowledge error at a reset, and the _determined instances would repeat the main view
     (t,) = study.plan(ssp_dir, knowledge="determined", regimes=("nominal",))
