@@ -1,4 +1,4 @@
-"""Benchmark of the co-simulation (issue 5): prints its figures and writes
+"""Benchmark of the co-simulation: prints its figures and writes
 ``benchmarks/results/bench_cosim.json``.
 
 1. Real-time factor of one regime (dynamic, 800 s by default) with all six FMUs through the
@@ -200,7 +200,7 @@ def main(argv=None) -> int:
 if __name__ == "__main__":
     code = main()
     # Leave without C destructors: pythonfmu's exit-time teardown can abort a Python host after
-    # the work is done (pythonfmu issues 213, 228; see tests/conftest.py).
+    # the work is done (pythonfmu, github.com/NTNU-IHB/PythonFMU/issues/213 and /228; see tests/conftest.py).
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code if isinstance(code, int) else 0)

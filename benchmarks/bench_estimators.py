@@ -29,7 +29,7 @@ simulated sensors' noise and 1 Hz ADCS updates):
   ``doStep`` of an FMU loaded in a fresh process (numba cache as earlier runs left it).
   The two filters share kernels (``unscented.py``, ``lct_common``): the second compiles less.
 
-Targets (issue 4): USQUE core step <= 50 us and <= 1/5 of filterpy's step; USQUESD <= 3 x USQUE.
+Targets: USQUE core step <= 50 us and <= 1/5 of filterpy's step; USQUESD <= 3 x USQUE.
 Targets (speed): USQUE core <= 8 us, USQUESD core <= 12 us, Python side of an estimator FMU step
 (set + do_step + get, without the core) <= 3 us. Each figure is the best of a few repeats; on a
 shared machine they still vary by tens of per cent from run to run.
@@ -363,7 +363,7 @@ w = np.array([0.1, 0.2, -0.1]); b = np.array([1e-5, 2e-5, -1e-5])
 c.step(0.005, w, b, b, np.array([0.0, 0.0, 0.0, 1.0]), w, 1, np.zeros(3))
 print(time.perf_counter() - t0, flush=True)
 import os
-os._exit(0)  # no C destructors: pythonfmu's exit-time teardown can abort (issues 213, 228)
+os._exit(0)  # no C destructors: pythonfmu's exit-time teardown can abort (PythonFMU issues/213, /228 on GitHub)
 """
 
 
@@ -396,7 +396,7 @@ fmu.exitInitializationMode()
 fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.005)
 print(time.perf_counter() - t0, flush=True)
 import os
-os._exit(0)  # no C destructors: pythonfmu's exit-time teardown can abort (issues 213, 228)
+os._exit(0)  # no C destructors: pythonfmu's exit-time teardown can abort (PythonFMU issues/213, /228 on GitHub)
 """
 
 
@@ -484,7 +484,7 @@ def main(argv=None):
 if __name__ == "__main__":
     code = main()
     # Leave without C destructors: pythonfmu's exit-time teardown can abort a Python host after
-    # the work is done (pythonfmu issues 213, 228; see tests/conftest.py).
+    # the work is done (pythonfmu, github.com/NTNU-IHB/PythonFMU/issues/213 and /228; see tests/conftest.py).
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code if isinstance(code, int) else 0)

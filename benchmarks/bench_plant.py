@@ -157,7 +157,7 @@ def main():
 if __name__ == "__main__":
     code = main()
     # Leave without C destructors: pythonfmu's exit-time teardown can abort a Python host after
-    # the work is done (pythonfmu issues 213, 228; see tests/conftest.py).
+    # the work is done (pythonfmu, github.com/NTNU-IHB/PythonFMU/issues/213 and /228; see tests/conftest.py).
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code if isinstance(code, int) else 0)

@@ -1,6 +1,6 @@
 """Quaternion and frame maths shared by the plant and every estimator.
 
-Conventions (``shared/ICD.md``, Shuster 1993, Crassidis & Markley 2003):
+Conventions (``docs/interface.md``, Shuster 1993, Crassidis & Markley 2003):
 
 - quaternions are scalar-last, ``q = [rho; q4]``, unit norm;
 - ``A(q) = (q4^2 - |rho|^2) I + 2 rho rho^T - 2 q4 [rho x]`` maps inertial to body
@@ -261,7 +261,7 @@ def dq_to_dp(dq, a, f):
 
 @njit
 def error_quat(q_true, q_hat):
-    """Error quaternion ``dq = q_true (x) q_hat^-1`` (ICD; paper Eq. 8)."""
+    """Error quaternion ``dq = q_true (x) q_hat^-1`` (docs/interface.md; paper Eq. 8)."""
     return quat_mult(q_true, quat_inv(q_hat))
 
 

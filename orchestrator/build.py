@@ -1,7 +1,7 @@
 """Build every FMU of the project from its pythonfmu script into ``fmus/``.
 
 An FMU script is a file ``<package>/fmu/<name>_fmu.py`` holding one ``Fmi2Slave`` subclass whose
-class name is the FMU's model identifier (ICD). Beside it, ``<ModelIdentifier>.md`` is its readme
+class name is the FMU's model identifier (docs/interface.md). Beside it, ``<ModelIdentifier>.md`` is its readme
 (packed as the FMU's documentation). Each FMU bundles:
 
 - its script (a module name unique in the project: ``<name>_fmu``),
@@ -71,7 +71,7 @@ def _class_name(script: Path) -> str:
 
 
 def discover(root: Path = ROOT) -> list[FmuSource]:
-    """All FMU scripts of the project, sorted by model identifier; checks uniqueness (ICD)."""
+    """All FMU scripts of the project, sorted by model identifier; checks uniqueness (docs/interface.md)."""
     found = []
     for pkg in PACKAGES:
         for script in sorted((root / pkg / "fmu").glob("*_fmu.py")):

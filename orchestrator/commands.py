@@ -235,11 +235,7 @@ def run_study(args) -> int:
         "seed": f"plant `seed` = {args.seed} in every run (all random numbers of the plant)",
         "evaluation window": f"{args.window:g} s (RMSEs over t ≥ {args.window:g} s for every algorithm)",
         "truth for the errors": "the plant's `q_true`",
-        "scenarios": "`ssp/dynamic.ssv` (ω0 = [0.22, 0.24, 0.24] rad/s, detumbling by B-dot plus the plant's "
-                     "wheel rate damping, |ω| < 0.01 rad/s after ~560 s as in the paper's Figure 7), "
-                     "`ssp/nominal.ssv` "
-                     "(ω0 = [0.01, 0.01, 0.01] rad/s, Eq. 4 pointing), q0 = [0, 0, 0, 1]; convergence results with "
-                     "`reset = false`",
+        "scenarios": _scenarios_text(),
         "estimator implementation": native.implementation(tasks[0].ssp),
         "wall time of the study": f"{time.perf_counter() - t0:.1f} s",
     }
@@ -253,6 +249,22 @@ def run_study(args) -> int:
         print(f"error in run {n}: {results[n]['error']}", file=sys.stderr)
     print(f"\nreport: {path}  ({time.perf_counter() - t0:.1f} s)")
     return 1 if failed else 0
+
+
+CONTROL_MODES = {1: "Eq. 4 wheel pointing", 2: "detumbling by B-dot plus the plant's wheel rate damping"}
+"""The plant's ``control_mode`` values the scenarios use, as the set-up names them."""
+
+
+def _scenarios_text() -> str:
+    """The regimes as they ran: the values ``data/paper/scenarios.toml`` gives the SSP parameter sets."""
+    from orchestrator import paper
+
+    parts = []
+    for regime in paper.REGIMES:
+        sc = paper.scenario(regime)
+        parts.append(f"`ssp/{regime}.ssv` (ω0 = {sc['omega0']} rad/s, q0 = {sc['q0']}, "
+                     f"{CONTROL_MODES.get(sc['control_mode'], 'control_mode ' + str(sc['control_mode']))})")
+    return ", ".join(parts) + "; convergence results with `reset = false`"
 
 
 COMMANDS = {

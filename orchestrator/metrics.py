@@ -3,7 +3,7 @@
 Definitions (paper, "Simulation and Analysis of the Attitude Estimation Methods"):
 
 - Eq. 25, quaternion error ``q_err = q_hat - q_true`` with ``q_hat`` first put in the hemisphere
-  of ``q_true`` (``q_hat := -q_hat`` if ``q_hat . q_true < 0``; ICD), so that the double cover
+  of ``q_true`` (``q_hat := -q_hat`` if ``q_hat . q_true < 0``; docs/interface.md), so that the double cover
   does not count as an error. ``||RMSE_q_err||`` is the Euclidean norm of the four per-component
   RMSEs over the evaluation window.
 - Eq. 26, ``theta_vect = 2 asin(|d rho|)`` of ``dq = q_true (x) q_hat^-1``, computed in the

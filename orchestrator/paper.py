@@ -15,9 +15,10 @@ Garbagnati, Rüddenklau, Schmidt, SSC25-RAVIII-06. Each file holds one table as 
 from __future__ import annotations
 
 import csv
-import tomllib
 from functools import cache
 from pathlib import Path
+
+import tomllib
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data" / "paper"
 REGIMES = ("dynamic", "nominal")

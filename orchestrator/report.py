@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-
 from orchestrator import paper
 
 NAMES = {"discretization": "Discretization", "extrapolation": "Linear extrapolation",
@@ -55,16 +54,15 @@ EXPLAIN = {
     "propagation": (
         "Gyro propagation integrates the LCT gyro over at most 1 s from the ADCS attitude: its error is the "
         "gyro's angle random walk over one interval. The simulated IAM-20380 (0.01 °/s/√Hz, 0.141 °/s per "
-        "200 Hz sample) gives about 0.01° after 1 s (shared/NOTES.md), whatever the regime; the paper's "
-        "0.29° in the nominal regime is 30 times what its own sensor data allow, and its dynamic 0.033° is "
-        "closer. Our propagation error is therefore nearly the same in both regimes."),
+        "200 Hz sample) gives about 0.01° after 1 s (`docs/notes.md`, gyro noise figures), whatever the regime; "
+        "the paper's 0.29° in the nominal regime is 30 times what its own sensor data allow, and its dynamic "
+        "0.033° is closer."),
     "usque": (
         "With 1 Hz resets the filters can only improve on gyro propagation inside each 1 s interval, using "
         "a magnetometer that cannot observe the rotation about the field: with the paper's Table 2 tuning the "
         "filter believes a gyro about 100 times quieter than the simulated one (σ_v = 2.06e-6 instead of "
-        "1.75e-4 rad/s^½, shared/NOTES.md) and so mostly follows the gyro. The paper's gap of a factor 20 "
-        "between propagation and the filters in the nominal regime does not follow from the sensors it states; "
-        "see the `consistent` tuning for what a tuning matched to the sensors gives."),
+        "1.75e-4 rad/s^½, `docs/notes.md`) and so mostly follows the gyro (see \"Propagation and the filters\" "
+        "below, and the `consistent` tuning for what a tuning matched to the sensors gives)."),
     "usquesd": (
         "As for USQUE; USQUESD propagates the rate with Euler's equations and the plant's total torque and "
         "weighs the gyro as a measurement, so with the paper's σ_gyro (a density used as a per-sample "
@@ -122,7 +120,8 @@ def table3_md(results: dict) -> tuple[str, list[str]]:
             p = paper.table3()[f][regime]["rmse_dp_norm_deg"]
             lines.append(f"| {NAMES[f]} | {regime} | {_f(row['rmse_dp_norm_deg'])} | {_f(p)} | "
                          f"{_ratio(row['rmse_dp_norm_deg'], p)} | {_f(row['rmse_theta_deg'])} | "
-                         f"{_f(row['convergence_time_s'], 3)} | {paper.table3()[f][regime]['convergence_time_s']:.0f} |")
+                         f"{_f(row['convergence_time_s'], 3)} | "
+                         f"{paper.table3()[f][regime]['convergence_time_s']:.0f} |")
             if _far(row["rmse_dp_norm_deg"], p):
                 far.append(f)
     return "\n".join(lines), sorted(set(far))
@@ -175,15 +174,7 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
         parts += ["Where ours differ from the paper's by more than a factor of two:", ""]
         parts += [f"- **{NAMES[e]}**: {EXPLAIN[e]}" for e in far4]
         parts.append("")
-    parts += ["### Propagation and the filters", "",
-              "In the paper the filters are 2.7 (dynamic) and 22 (nominal) times better than gyro propagation. "
-              "That gap does not follow from the sensors the paper states (shared/NOTES.md): with 1 Hz resets to "
-              "the truth, gyro propagation's error is the IAM-20380's angle random walk over at most 1 s (about "
-              "0.01°, in both regimes alike), and a filter can improve on it only inside each 1 s interval, with a "
-              "magnetometer that cannot observe the rotation about the field. With the paper's Table 2 tuning the "
-              "filters assume a gyro about 100 times quieter than the simulated one (σ_v = 2.06e-6 instead of "
-              "1.75e-4 rad/s^½), so they follow the gyro and equal propagation. The `consistent` tuning "
-              "(its own table below, when run) shows what filters matched to the sensors give.", ""]
+    parts += ["### Propagation and the filters", "", propagation_md(results), ""]
     parts += ["### Eq. 27: each algorithm's RMSE θ_vect as a percentage of discretization's", "",
               percent_theta_md(results), "",
               "### Physics checks: filters against discretization, and the order of the algorithms", "",
@@ -195,10 +186,7 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
                   "The truth is still the plant's true attitude; the filters take 0.1° as their attitude "
                   "uncertainty at a reset. Ratios are to the paper's Table 4 (which used the truth).", "", t4d, "",
                   percent_theta_md(results, "_determined"), "", physics_md(results, "_determined"), "",
-                  "With a determined ADCS attitude every estimator restarts each second from an attitude that is "
-                  "off by the ADCS knowledge error (about 0.1°, the plant's Wahba solution), so that error is a "
-                  "floor for all five; the filters can remove only the part the magnetometer observes within one "
-                  "second, and a reset puts the ADCS error back.", ""]
+                  determined_md(results), ""]
     if any(k.endswith("_consistent") for k in results):
         t4c, _ = table4_md(results, "_consistent")
         parts += ["## Table 4 with the filters' `consistent` tuning", "",
@@ -211,10 +199,7 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
                   "This study ran the filters with the paper's Table 2 tuning only. `lctsim study --consistent` "
                   "adds them tuned to the sensors the plant simulates (estimator parameter `tuning` = 1) in the "
                   "same runs, with their own table here (it is left out of the default study to keep it under "
-                  "a minute on two cores). With that tuning USQUESD, which propagates the rate with the plant's "
-                  "torque, averages the gyro noise and beats propagation by about an order of magnitude, while "
-                  "USQUE still carries the gyro's angle random walk about the field direction and gains little.",
-                  ""]
+                  "a minute on two cores).", ""]
     t3, far3 = table3_md(results)
     parts += ["## Table 3: runs without reset (convergence study)", "",
               "θ_δp = ‖δp‖ (Eq. 24, the filters' `dp_norm`), and the true error of the same runs. Convergence "
@@ -273,7 +258,7 @@ def paper_order(regime: str) -> list[str]:
 
 
 def physics_md(results: dict, suffix: str = "") -> str:
-    """The physics checks of issue 5 on one table: filters vs discretization, and the ordering."""
+    """The physics checks on one table: the filters against discretization, and the ordering."""
     lines = ["| regime | discretization / USQUE | discretization / USQUESD | ≥ 10× | our order (worst → best) "
              "| Table 4's order |", "| --- | --- | --- | --- | --- | --- |"]
     notes = []
@@ -304,8 +289,7 @@ def physics_md(results: dict, suffix: str = "") -> str:
                 f"propagation shows it, {_f(th['propagation'])}° RMS. A filter that only keeps that floor (the "
                 f"magnetometer cannot observe the rotation about the field, and a reset discards what it learnt) "
                 f"can be at most {_f(th['discretization'] / th['propagation'], 3)}× better than discretization. "
-                "The paper's ratio needs a satellite that turns ten times faster in this window than ours "
-                "(its discretization errors, 7.1° and 0.36°, mean ~0.2 and ~0.01 rad/s at 200–800 s).")
+                + _paper_rate_note(regime, th["discretization"]))
         if ours != order:
             notes.append(
                 f"- **{regime}, order differs from Table 4**: ours is {' > '.join(ours)}. "
@@ -323,3 +307,79 @@ def physics_md(results: dict, suffix: str = "") -> str:
                    if th.get("usquesd", 1e9) < 0.8 * th.get("usque", 0) else ""))
     return "\n".join(lines + ([""] + notes if notes else []))
 
+
+
+def _theta(results: dict, run: str, e: str):
+    r = results.get(run)
+    return r.get("table4", {}).get(e, {}).get("rmse_theta_deg") if r else None
+
+
+def _rate_from_discretization(theta_deg: float) -> float:
+    """The body rate, rad/s, that gives discretization's RMSE ``theta_deg`` when it holds an attitude
+    for a 1 s ADCS interval: the angle grows as omega * age with the age uniform on [0, 1) s, whose
+    RMS is omega / sqrt(3) s."""
+    return math.radians(theta_deg) * math.sqrt(3.0)
+
+
+def _paper_rate_note(regime: str, ours_discretization_deg: float) -> str:
+    p = paper.table4()["discretization"][f"rmse_theta_deg_{regime}"]
+    return (f"The paper's ratio needs the satellite to turn faster in this window than ours: its discretization "
+            f"error, {_f(p)}°, means about {_f(_rate_from_discretization(p), 2)} rad/s, ours "
+            f"{_f(ours_discretization_deg)}° about {_f(_rate_from_discretization(ours_discretization_deg), 2)} rad/s "
+            f"({_f(p / ours_discretization_deg, 2)}× slower).")
+
+
+def propagation_md(results: dict, suffix: str = "") -> str:
+    """Gyro propagation against the filters, the paper's ratio beside ours, and why they differ
+    when they do (computed from the runs: nothing is said of a run that did not happen)."""
+    lines = ["| regime | propagation / USQUE, paper | ours | propagation / USQUESD, paper | ours |",
+             "| --- | --- | --- | --- | --- |"]
+    follow = []
+    for regime in REGIMES:
+        p4 = paper.table4()
+        col = f"rmse_theta_deg_{regime}"
+        prop = _theta(results, regime + suffix, "propagation")
+        cells = []
+        for f in ("usque", "usquesd"):
+            ours = _theta(results, regime + suffix, f)
+            cells += [_f(p4["propagation"][col] / p4[f][col], 3),
+                      _f(prop / ours, 3) if prop is not None and ours else "–"]
+            if prop is not None and ours and abs(ours - prop) < 0.1 * prop:
+                follow.append(f"{NAMES[f]} ({regime}: {_f(ours)}° against propagation's {_f(prop)}°)")
+        if prop is not None:
+            lines.append(f"| {regime} | " + " | ".join(cells) + " |")
+    if len(lines) == 2:
+        return "Not run (no propagation and filter results)."
+    text = "\n".join(lines)
+    if follow:
+        text += ("\n\nWithin 10 % of gyro propagation: " + "; ".join(follow) + ". With 1 Hz resets to the truth, "
+                 "propagation's error is the gyro's angle random walk over at most 1 s, and a filter can improve on "
+                 "it only inside each 1 s interval, with a magnetometer that cannot observe the rotation about the "
+                 "field. A filter whose tuning assumes a gyro much quieter than the simulated one (the paper's "
+                 "Table 2 against the IAM-20380's data sheet, `docs/notes.md`) follows the gyro and equals "
+                 "propagation.")
+    return text
+
+
+def determined_md(results: dict) -> str:
+    """What the determined ADCS attitude costs each estimator, from the runs that ran."""
+    rows = []
+    for regime in REGIMES:
+        for e in NAMES:
+            truth, det = _theta(results, regime, e), _theta(results, f"{regime}_determined", e)
+            if truth is not None and det is not None:
+                rows.append((regime, e, truth, det))
+    if not rows:
+        return ""
+    lines = ["| regime | algorithm | RMSE θ_vect [deg], truth | determined | ratio |",
+             "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {r} | {NAMES[e]} | {_f(t)} | {_f(d)} | {_f(d / t, 3)} |" for r, e, t, d in rows]
+    floor = {r: min(d for rr, _, _, d in rows if rr == r) for r in {row[0] for row in rows}}
+    worse = [r for r in floor if all(d > 2 * t for rr, e, t, d in rows if rr == r and e != "discretization")]
+    if worse:
+        lines += ["", "In " + " and ".join(f"the {r} regime" for r in sorted(worse)) + " every estimator that "
+                  "restarts from the ADCS attitude is more than twice worse with the determined attitude (smallest: "
+                  + ", ".join(f"{_f(floor[r])}° {r}" for r in sorted(worse)) + "): each restarts every second from "
+                  "an attitude off by the ADCS knowledge error, a floor the filters can lower only by what the "
+                  "magnetometer observes within one second, and each reset puts it back."]
+    return "\n".join(lines)

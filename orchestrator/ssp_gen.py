@@ -1,10 +1,10 @@
 """The co-simulation system described once, in code, and written as SSP 1.0 files into ``ssp/``.
 
-What the files say (``shared/ICD.md``):
+What the files say (``docs/interface.md``):
 
 - ``SystemStructure.ssd``: the plant ``CubeSatPlant`` and the five estimators as components
   (FMU sources ``resources/<ModelIdentifier>.fmu``), their connectors, one connection from the
-  plant to every estimator input of the ICD, each component's period as the Open Simulation
+  plant to every estimator input of docs/interface.md, each component's period as the Open Simulation
   Platform annotation ``<osp:StepSizeHint value="..."/>`` (what libcosim reads), a default
   experiment (0 to 800 s) whose OSP annotation gives libcosim's fixed-step base step (the
   greatest common divisor of the periods).
@@ -70,7 +70,7 @@ NS = {
 }
 OSP_ANNOTATION_TYPE = "com.opensimulationplatform"
 TICK_S = Fraction(1, 1_000_000)
-"""The master's time base (ICD: 1 tick = 1 µs); every period is a whole number of ticks."""
+"""The master's time base (docs/interface.md: 1 tick = 1 µs); every period is a whole number of ticks."""
 
 STOP_TIME_S = paper.stop_time_s()
 DEFAULT_PERIOD_S = 0.005
@@ -78,7 +78,7 @@ DEFAULT_PERIOD_S = 0.005
 
 @dataclass(frozen=True)
 class Var:
-    """An FMI variable of the ICD: ``name`` (vector base name), length ``n`` (None: scalar), type."""
+    """An FMI variable of docs/interface.md: ``name`` (vector base name), length ``n`` (None: scalar), type."""
 
     name: str
     n: int | None = None
@@ -127,7 +127,7 @@ class Component:
 
 def components(plant_period_s: float = DEFAULT_PERIOD_S, estimator_period_s: float = DEFAULT_PERIOD_S
                ) -> tuple[Component, ...]:
-    """The system: the plant and the five estimators of the ICD, in the master's stepping order."""
+    """The system: the plant and the five estimators of docs/interface.md, in the master's stepping order."""
     est = estimator_period_s
     return (
         Component("plant", "CubeSatPlant", (), PLANT_OUTPUTS, plant_period_s, is_plant=True, estimator=""),
@@ -316,7 +316,7 @@ def _fmt(x: float) -> str:
 
 
 def ticks(period_s: float) -> int:
-    """A period as a whole number of ticks (ICD); raises if it is not one."""
+    """A period as a whole number of ticks (docs/interface.md); raises if it is not one."""
     f = Fraction(str(period_s)) / TICK_S
     if f.denominator != 1 or f <= 0:
         raise ValueError(f"period {period_s} s is not a positive whole number of {float(TICK_S)} s ticks")
@@ -337,7 +337,7 @@ def ssd_tree(default_scenario: str = "dynamic", plant_period_s: float = DEFAULT_
     comps = tuple(c for c in components(plant_period_s, estimator_period_s) if include is None or c.name in include)
     order = [default_scenario] + [s for s in SCENARIO_ORDER if s != default_scenario]
     return _system_tree(comps, lambda c: [set_file(sc, set_kind(c)) for sc in order], "cubesat_lct",
-                        "6U CubeSat plant with ADCS and LCT sensors, and five LCT attitude estimators (shared/ICD.md)",
+                        "6U CubeSat plant with ADCS and LCT sensors, and five LCT attitude estimators",
                         stop_time_s)
 
 

@@ -13,7 +13,7 @@ streamed into ``runs/<run>.parquet`` (:mod:`orchestrator.results`), which is the
   the ADCS's own determined attitude and rate (``q_det``, ``omega_det``); the filters take the ADCS
   knowledge error as their attitude uncertainty at a reset (``sigma_reset_att``): its own Table 4;
 - ``dynamic_consistent``, ``nominal_consistent``: ``usque_consistent``, ``usquesd_consistent``
-  (``tuning`` = 1, matched to the simulated sensors, ``shared/NOTES.md``) beside discretization
+  (``tuning`` = 1, matched to the simulated sensors, ``docs/notes.md``) beside discretization
   and propagation;
 - ``convergence_dynamic``, ``convergence_nominal``: ``usque_noreset``, ``usquesd_noreset``
   (``reset`` = false): Table 3, Figures 9, 10.

@@ -3,7 +3,7 @@
 :func:`advance` integrates from the current tick to ``t1`` on the fixed RK4 grid, takes the LCT
 sensor samples at every multiple of ``lct_period``, runs the ADCS (sensors, Wahba, telemetry,
 control) at every multiple of ``adcs_period`` and finally writes the outputs at ``t1``.
-Time is an integer count of microsecond ticks (ICD). Index constants below lay out the packed
+Time is an integer count of microsecond ticks (docs/interface.md). Index constants below lay out the packed
 parameter (``pf``, ``pi``), state (``aux``, ``ist``) and output (``out``) arrays.
 """
 

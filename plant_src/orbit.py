@@ -1,4 +1,4 @@
-"""Circular two-body orbit and the LVLH frame (``shared/ICD.md``).
+"""Circular two-body orbit and the LVLH frame (``docs/interface.md``).
 
 The orbit is circular (paper: 522.17 km), so the argument of latitude grows uniformly,
 ``u(t) = u0 + n t`` with ``n = sqrt(mu / a^3)``, and
@@ -8,7 +8,7 @@ The orbit is circular (paper: 522.17 km), so the argument of latitude grows unif
 with ``P = [cos RAAN, sin RAAN, 0]`` (ascending node) and
 ``Q = [-sin RAAN cos i, cos RAAN cos i, sin i]`` (Vallado, perifocal to ECI for e = 0).
 
-LVLH (ICD): ``z_L = -r/|r|`` (nadir), ``y_L = -(r x v)/|r x v|`` (negative orbit normal),
+LVLH (docs/interface.md): ``z_L = -r/|r|`` (nadir), ``y_L = -(r x v)/|r x v|`` (negative orbit normal),
 ``x_L = y_L x z_L`` (along the velocity for a circular orbit). ``A_LN`` has these axes as rows,
 so ``v_L = A_LN v_N``; the frame turns at ``omega_LN = [0, -n, 0]`` in L coordinates.
 """

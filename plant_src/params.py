@@ -48,7 +48,7 @@ def _p(default, unit, doc, kind="real", valid=None):
 class PlantParams:
     """Parameters of :class:`plant_src.plant.CubeSatPlant` (see the module docstring)."""
 
-    # -- ICD parameters -----------------------------------------------------------------------
+    # -- interface parameters ----------------------------------------------------------------------------
     q0: list = _p([0.0, 0.0, 0.0, 1.0], "-", "initial attitude q_BN, scalar-last", valid=Quaternion())
     omega0: list = _p([0.01, 0.01, 0.01], "rad/s", "initial body rate, B frame", valid=symmetric(10.0))
     seed: int = _p(1, "-", "seed of every random number in the plant", "int", valid=count(0, 2**31 - 1))

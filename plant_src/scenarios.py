@@ -1,7 +1,8 @@
 """The paper's two scenarios as plant parameter values ("Simulating the Scenarios ...").
 
 Both start at q0 = [0, 0, 0, 1] (body axes on the inertial axes, not on LVLH) and last 800 s.
-The orchestrator writes these as SSP parameter sets (``.ssv``); scenarios are data.
+The plant tests' copy of ``data/paper/scenarios.toml``, from which the orchestrator writes the SSP
+parameter sets (``.ssv``); ``tests/cosim/test_ssp.py`` requires the two equal.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ SCENARIOS: dict[str, dict] = {
 
 
 def scenario(name: str) -> dict:
-    """Plant parameter overrides of scenario ``name`` (a copy; keys are ICD parameter names)."""
+    """Plant parameter overrides of scenario ``name`` (a copy; keys are FMU parameter names)."""
     try:
         s = SCENARIOS[name]
     except KeyError:

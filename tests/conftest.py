@@ -13,7 +13,7 @@ def built_fmus():
 
 # pythonfmu 0.7.0 tears down its embedded-Python helper thread from a C destructor when the
 # process exits; in a Python host that already finalised its interpreter this sometimes aborts
-# ("corrupted double-linked list", SIGABRT) after everything has run (pythonfmu issues 213, 228).
+# ("corrupted double-linked list", SIGABRT) after everything has run (PythonFMU issues/213 and /228 on GitHub).
 # The test process loads FMUs in-process, so once pytest has reported, leave without running
 # the C destructors and keep pytest's own exit status.
 def pytest_sessionfinish(session, exitstatus):

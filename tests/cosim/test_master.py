@@ -31,12 +31,12 @@ def test_two_runs_with_the_same_seed_write_identical_files(system, tmp_path):
 
 
 def test_recorded_rows_follow_the_stated_exchange_order(system):
-    """Row t holds the plant's outputs at t and each estimator's estimate at t (ICD, issue 5)."""
+    """Row t holds the plant's outputs at t and each estimator's estimate at t (docs/interface.md)."""
     rec = run(RunConfig(system.ssp("dynamic"), stop_time_s=3.0, components=["plant", "discretization"]))
     t = rec.col("time")
     assert np.allclose(np.diff(t), 0.005) and t[0] == 0.0 and t[-1] == pytest.approx(3.0)
     count = rec.col("plant.adcs_count")
-    assert count[0] == 1  # the plant's outputs at initialisation hold t = 0 (ICD)
+    assert count[0] == 1  # the plant's outputs at initialisation hold t = 0 (docs/interface.md)
     # ADCS updates at t = 0, 1, 2, 3 s: the count steps exactly there
     assert np.array_equal(np.flatnonzero(np.diff(count)) + 1, [200, 400, 600])
     # discretization after its step from t holds the q_adcs it received at t: the estimate at

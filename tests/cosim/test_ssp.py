@@ -45,7 +45,7 @@ def test_every_estimator_input_is_connected_to_the_plant_output_of_its_name():
         for con in comp.iterfind("ssd:Connectors/ssd:Connector[@kind='input']", ssp_gen.NS):
             n_inputs += 1
             assert conns[(comp.get("name"), con.get("name"))] == ("plant", con.get("name"))
-    # ICD: 16 Real + adcs_count per estimator, plus torque[1..3] for USQUESD
+    # docs/interface.md: 16 Real + adcs_count per estimator, plus torque[1..3] for USQUESD
     assert n_inputs == 5 * 17 + 3 == len(conns)
 
 

@@ -47,7 +47,7 @@ def test_ordering_of_the_methods_that_ignore_the_filters_tuning(short_run):
     assert th["discretization"] > th["extrapolation"] > th["propagation"], (regime, th)
     assert max(th["usque"], th["usquesd"]) < th["extrapolation"], (regime, th)
     # propagation's error is the gyro's angle random walk over <= 1 s: 0.01 deg/s/sqrt(Hz) over
-    # the mean ~0.5 s since the last reset gives an RMS of about 0.01 deg (shared/NOTES.md)
+    # the mean ~0.5 s since the last reset gives an RMS of about 0.01 deg (docs/notes.md)
     assert 0.003 < th["propagation"] < 0.03
 
 
@@ -67,8 +67,12 @@ def test_full_study(tmp_path):
     out = tmp_path / "results"
     assert main(["study", "--out", str(out)]) == 0
     text = (out / "report.md").read_text()
-    for needle in ("Table 4", "Table 3", "Eq. 27", "adcs_knowledge = determined", "Computational cost"):
-        assert needle in text
+    # every table has its rows, with numbers of ours (a heading alone is written whatever ran)
+    for row in ("| USQUE filter | ", "| USQUESD filter | dynamic | ", "| USQUESD filter | nominal | ",
+                "| usque | dynamic | ", "| usquesd | nominal | "):
+        assert text.count(row) >= 1, row
+    assert text.count("| Discretization | ") == 2  # Table 4 and Table 4 with the determined attitude
+    assert "– /" not in text.split("## Table 3")[0]  # no missing value of ours in the Table 4s
     for k in (7, 8, 9, 10, 11, 12):
         assert (out / "figures" / f"fig{k}.png").stat().st_size > 10_000
         assert f"figures/fig{k}.png" in text

@@ -1,7 +1,7 @@
-"""The attitude maths against scipy's Rotation and closed forms (ICD conventions).
+"""The attitude maths against scipy's Rotation and closed forms (the conventions of docs/interface.md).
 
 With scipy's scalar-last quaternions, A(q) = Rotation.from_quat(q).as_matrix().T and
-q (x) p corresponds to scipy's R(p) * R(q) (ICD.md).
+q (x) p corresponds to scipy's R(p) * R(q) (docs/interface.md).
 """
 
 import math

@@ -1,4 +1,4 @@
-"""The FMU build: discovery, unique names (ICD), what goes into an FMU, skipping unchanged builds."""
+"""The FMU build: discovery, unique names (docs/interface.md), what goes into an FMU, skipping unchanged builds."""
 
 import zipfile
 

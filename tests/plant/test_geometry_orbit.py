@@ -1,4 +1,4 @@
-"""Acceptance: inertia of the uniform box, circular-orbit period, LVLH axes (issue 3)."""
+"""Acceptance: inertia of the uniform box, circular-orbit period, LVLH axes."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""A throwaway stand-in for the CubeSatPlant FMU, with the ICD's names, for co-simulation tests.
+"""A throwaway stand-in for the CubeSatPlant FMU, with the names of docs/interface.md, for co-simulation tests.
 
 Truth: a rigid body turning at a constant body rate ``omega0`` (so the total torque of Eq. 14
 is ``omega x (I omega)``), attitude propagated exactly (``quat_propagate``). The ADCS sends the
