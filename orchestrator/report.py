@@ -375,10 +375,11 @@ def determined_md(results: dict) -> str:
              "| --- | --- | --- | --- | --- |"]
     lines += [f"| {r} | {NAMES[e]} | {_f(t)} | {_f(d)} | {_f(d / t, 3)} |" for r, e, t, d in rows]
     floor = {r: min(d for rr, _, _, d in rows if rr == r) for r in {row[0] for row in rows}}
-    worse = [r for r in floor if all(d > 2 * t for rr, e, t, d in rows if rr == r and e != "discretization")]
+    gyro_based = ("propagation", "usque", "usquesd")
+    worse = [r for r in floor if all(d > 2 * t for rr, e, t, d in rows if rr == r and e in gyro_based)]
     if worse:
-        lines += ["", "In " + " and ".join(f"the {r} regime" for r in sorted(worse)) + " every estimator that "
-                  "restarts from the ADCS attitude is more than twice worse with the determined attitude (smallest: "
+        lines += ["", "In " + " and ".join(f"the {r} regime" for r in sorted(worse)) + " propagation and the "
+                  "filters are more than twice worse with the determined attitude (smallest error of all: "
                   + ", ".join(f"{_f(floor[r])}° {r}" for r in sorted(worse)) + "): each restarts every second from "
                   "an attitude off by the ADCS knowledge error, a floor the filters can lower only by what the "
                   "magnetometer observes within one second, and each reset puts it back."]

@@ -48,7 +48,7 @@ def test_the_determined_floor_is_stated_only_when_every_estimator_pays_it(tmp_pa
     floor = {e: max(t, 0.1) for e, t in BEATING.items()}
     worse = _report(tmp_path, {"dynamic": _run(BEATING), "dynamic_determined": _run(floor)})
     same = _report(tmp_path, {"dynamic": _run(BEATING), "dynamic_determined": _run(BEATING)})
-    assert "more than twice worse with the determined attitude (smallest: 0.1° dynamic)" in worse
+    assert "more than twice worse with the determined attitude (smallest error of all: 0.1° dynamic)" in worse
     assert "more than twice worse" not in same
 
 
