@@ -2,6 +2,8 @@
 
 Garbagnati, Rüddenklau, Schmidt, SSC25-RAVIII-06. Each file holds one table as printed:
 
+- ``table2.csv``: Table 2, the filters' tuning and initial values as printed, each with the unit
+  the project reads it in (``as_printed`` says where that is a reading) for one regime or both;
 - ``table4.csv``: Table 4, per algorithm ``||RMSE q_err||`` (dimensionless) and RMSE of
   theta_vect (deg) in the dynamic and nominal regimes (1 Hz resets, RMSE after 200 s);
 - ``table3.csv``: Table 3, the filters' RMSE of theta_dp = ||dp|| (Eq. 24, deg) per regime,
@@ -15,6 +17,7 @@ Garbagnati, Rüddenklau, Schmidt, SSC25-RAVIII-06. Each file holds one table as 
 from __future__ import annotations
 
 import csv
+import math
 from functools import cache
 from pathlib import Path
 
@@ -27,6 +30,21 @@ REGIMES = ("dynamic", "nominal")
 def _rows(name: str) -> list[dict[str, str]]:
     with open(DATA_DIR / name, newline="") as f:
         return list(csv.DictReader(f))
+
+
+UNITS_SI = {"rad": 1.0, "rad/s": 1.0, "rad/s^(1/2)": 1.0, "rad/s^(3/2)": 1.0, "deg": math.pi / 180.0,
+            "deg/s": math.pi / 180.0, "deg/h": math.pi / 180.0 / 3600.0, "uT": 1e-6}
+"""Factor from each unit of ``table2.csv`` to SI."""
+
+
+@cache
+def table2() -> dict[str, dict[str, dict[str, float]]]:
+    """Table 2 in SI: ``{filter: {regime: {field: value}}}``, the fields named as the tunings' are."""
+    out: dict = {}
+    for r in _rows("table2.csv"):
+        for regime in (REGIMES if r["regime"] == "both" else (r["regime"],)):
+            out.setdefault(r["filter"], {}).setdefault(regime, {})[r["field"]] = float(r["value"]) * UNITS_SI[r["unit"]]
+    return out
 
 
 @cache
