@@ -71,7 +71,8 @@ def test_full_study(tmp_path):
     for row in ("| USQUE filter | ", "| USQUESD filter | dynamic | ", "| USQUESD filter | nominal | ",
                 "| usque | dynamic | ", "| usquesd | nominal | "):
         assert text.count(row) >= 1, row
-    assert text.count("| Discretization | ") == 2  # Table 4 and Table 4 with the determined attitude
+    table4_rows = [ln for ln in text.splitlines() if ln.startswith("| Discretization | ") and " / " in ln]
+    assert len(table4_rows) == 2  # Table 4 and Table 4 with the determined attitude
     assert "– /" not in text.split("## Table 3")[0]  # no missing value of ours in the Table 4s
     for k in (7, 8, 9, 10, 11, 12):
         assert (out / "figures" / f"fig{k}.png").stat().st_size > 10_000
