@@ -1,8 +1,7 @@
 """The paper's two scenarios as plant parameter values ("Simulating the Scenarios ...").
 
 Both start at q0 = [0, 0, 0, 1] (body axes on the inertial axes, not on LVLH) and last 800 s.
-The plant tests' copy of ``data/paper/scenarios.toml``, from which the orchestrator writes the SSP
-parameter sets (``.ssv``); ``tests/cosim/test_ssp.py`` requires the two equal.
+The plant tests' copy of ``data/paper/scenarios.toml`` (whence the ``.ssv`` sets); test_ssp.py holds them equal.
 """
 
 from __future__ import annotations
