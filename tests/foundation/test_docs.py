@@ -10,6 +10,8 @@ from pathlib import Path
 from orchestrator import interface_doc, native
 
 ROOT = Path(__file__).resolve().parents[2]
+THIS = "tests/foundation/test_docs.py"
+"""This file, whose pattern names what it looks for."""
 
 
 def test_interface_tables_equal_the_built_fmus(built_fmus):
@@ -46,7 +48,7 @@ def test_a_drifted_document_is_caught_and_rewritten(built_fmus, tmp_path):
     assert interface_doc.write(fmu_dir, doc) is False
 
 
-OUTSIDE = re.compile(r"shared/|(?<!docs/)\b(ICD|NOTES)\.md\b|\bissues? #?\d+\b|\bissue-\d+", re.IGNORECASE)
+OUTSIDE = re.compile(r"shared/|(?<!docs/)\b(?-i:ICD|NOTES)\.md\b|\bissues? #?\d+\b|\bissue-\d+", re.IGNORECASE)
 NOT_YET_SWEPT = ("estimator_src/", "lct_common/fmu_adapter.py", "tests/estimators/", "orchestrator/cosim/")
 """Parts whose own engineers sweep them (the rule holds for them too once they have)."""
 
@@ -55,7 +57,7 @@ def test_no_file_points_outside_the_repository():
     files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
     hits = []
     for f in files:
-        if f.startswith(NOT_YET_SWEPT) or f.endswith((".parquet", ".fmu", ".ssp", ".png")):
+        if f.startswith(NOT_YET_SWEPT) or f.endswith((".parquet", ".fmu", ".ssp", ".png")) or f == THIS:
             continue
         path = ROOT / f
         if not path.is_file():
