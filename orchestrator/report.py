@@ -211,8 +211,9 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
                   "magnetometer and with the step's innovation, so it depends on the tuning (Table 2 vs the "
                   "sensors) more than on the filter. The true error column is the one to compare filters by.", ""]
     parts += ["## Computational cost per step (measured inside the runs)", "", wall_md(results), "",
-              "The paper's MATLAB figures are its tic-toc totals (~20 s and ~300 s for 800 s at 200 Hz) per "
-              "step. Ours include the FMI call through pythonfmu (a few µs per call).", ""]
+              "The paper's MATLAB figures are its tic-toc totals for an 800 s run at 200 Hz "
+              "(`data/paper/computation.csv`) divided by its steps. Ours are measured around each FMI call "
+              "(`estimator implementation` in the set-up says which FMUs ran).", ""]
     figs = [("fig7", "Figure 7: plant angular velocity and quaternions, dynamic regime"),
             ("fig8", "Figure 8: plant angular velocity and quaternions, nominal regime"),
             ("fig9", "Figure 9: convergence of USQUE (and USQUESD) without reset, nominal above, dynamic below"),
