@@ -13,19 +13,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-PAPER_TABLE4 = {
-    # ||RMSE q_err|| dynamic, nominal; RMSE theta_vect [deg] dynamic, nominal (paper Table 4)
-    "discretization": (6.2262e-2, 3.0998e-3, 7.1392, 0.3552),
-    "extrapolation": (1.0161e-2, 3.9099e-3, 0.6264, 0.4480),
-    "propagation": (2.9049e-4, 2.4878e-3, 0.0332, 0.2850),
-    "usque": (1.0634e-4, 1.1239e-4, 0.0123, 0.0129),
-    "usquesd": (1.0820e-4, 1.1460e-4, 0.0124, 0.0131),
-}
-PAPER_TABLE3 = {"usque": (2.0583e-4, 1.1239e-4), "usquesd": (1.8022e-3, 1.8698e-3)}  # deg, dynamic, nominal
-PAPER_CONVERGENCE_S = {"usque": {"dynamic": 50.0, "nominal": 140.0}, "usquesd": {"dynamic": 50.0, "nominal": 160.0}}
-PAPER_PERCENT_THETA = {"dynamic": 0.17, "nominal": 3.63}
-PAPER_WALL_US = {"usque": 20.0 / 160_000 * 1e6, "usquesd": 300.0 / 160_000 * 1e6}
-"""The paper's MATLAB tic-toc: ~20 s and ~300 s for an 800 s run at 200 Hz (160 000 steps)."""
+from orchestrator import paper
+
 NAMES = {"discretization": "Discretization", "extrapolation": "Linear extrapolation",
          "propagation": "Quaternion propagation", "usque": "USQUE filter", "usquesd": "USQUESD filter"}
 REGIMES = ("dynamic", "nominal")
@@ -65,16 +54,15 @@ EXPLAIN = {
     "propagation": (
         "Gyro propagation integrates the LCT gyro over at most 1 s from the ADCS attitude: its error is the "
         "gyro's angle random walk over one interval. The simulated IAM-20380 (0.01 °/s/√Hz, 0.141 °/s per "
-        "200 Hz sample) gives about 0.01° after 1 s (shared/NOTES.md), whatever the regime; the paper's "
-        "0.29° in the nominal regime is 30 times what its own sensor data allow, and its dynamic 0.033° is "
-        "closer. Our propagation error is therefore nearly the same in both regimes."),
+        "200 Hz sample) gives about 0.01° after 1 s (`docs/notes.md`, gyro noise figures), whatever the regime; "
+        "the paper's 0.29° in the nominal regime is 30 times what its own sensor data allow, and its dynamic "
+        "0.033° is closer."),
     "usque": (
         "With 1 Hz resets the filters can only improve on gyro propagation inside each 1 s interval, using "
         "a magnetometer that cannot observe the rotation about the field: with the paper's Table 2 tuning the "
         "filter believes a gyro about 100 times quieter than the simulated one (σ_v = 2.06e-6 instead of "
-        "1.75e-4 rad/s^½, shared/NOTES.md) and so mostly follows the gyro. The paper's gap of a factor 20 "
-        "between propagation and the filters in the nominal regime does not follow from the sensors it states; "
-        "see the `consistent` tuning for what a tuning matched to the sensors gives."),
+        "1.75e-4 rad/s^½, `docs/notes.md`) and so mostly follows the gyro (see \"Propagation and the filters\" "
+        "below, and the `consistent` tuning for what a tuning matched to the sensors gives)."),
     "usquesd": (
         "As for USQUE; USQUESD propagates the rate with Euler's equations and the plant's total torque and "
         "weighs the gyro as a measurement, so with the paper's σ_gyro (a density used as a per-sample "
@@ -90,14 +78,13 @@ def table4_md(results: dict, knowledge_suffix: str = "") -> tuple[str, list[str]
     far = []
     for e in NAMES:
         cells = []
-        paper = PAPER_TABLE4[e]
         have = False
-        for metric, off in (("rmse_q_err_norm", 0), ("rmse_theta_deg", 2)):
-            for k, regime in enumerate(REGIMES):
+        for metric in ("rmse_q_err_norm", "rmse_theta_deg"):
+            for regime in REGIMES:
                 r = runs[regime]
                 ours = r.get("table4", {}).get(e, {}).get(metric) if r else None
                 have |= ours is not None
-                p = paper[off + k]
+                p = paper.table4()[e][f"{metric}_{regime}"]
                 cells.append(f"{_f(ours)} / {_f(p)} / {_ratio(ours, p)}")
                 if _far(ours, p):
                     far.append(e)
@@ -115,7 +102,8 @@ def percent_theta_md(results: dict, suffix: str = "") -> str:
             vals.append(r.get("table4", {}).get(e, {}).get("percent_theta") if r else None)
         if any(v is not None for v in vals):
             lines.append(f"| {NAMES[e]} | {_f(vals[0], 3)} % | {_f(vals[1], 3)} % |")
-    lines.append(f"| paper, USQUE | {PAPER_PERCENT_THETA['dynamic']} % | {PAPER_PERCENT_THETA['nominal']} % |")
+    for e, by_regime in paper.percent_theta().items():
+        lines.append(f"| paper, {NAMES[e]} | {by_regime['dynamic']:g} % | {by_regime['nominal']:g} % |")
     return "\n".join(lines)
 
 
@@ -124,15 +112,16 @@ def table3_md(results: dict) -> tuple[str, list[str]]:
              "| convergence time [s] ours | paper |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     far = []
     for f in ("usque", "usquesd"):
-        for k, regime in enumerate(REGIMES):
+        for regime in REGIMES:
             r = results.get(f"convergence_{regime}")
             row = r.get("table3", {}).get(f) if r else None
             if not row:
                 continue
-            p = PAPER_TABLE3[f][k]
+            p = paper.table3()[f][regime]["rmse_dp_norm_deg"]
             lines.append(f"| {NAMES[f]} | {regime} | {_f(row['rmse_dp_norm_deg'])} | {_f(p)} | "
                          f"{_ratio(row['rmse_dp_norm_deg'], p)} | {_f(row['rmse_theta_deg'])} | "
-                         f"{_f(row['convergence_time_s'], 3)} | {PAPER_CONVERGENCE_S[f][regime]:.0f} |")
+                         f"{_f(row['convergence_time_s'], 3)} | "
+                         f"{paper.table3()[f][regime]['convergence_time_s']:.0f} |")
             if _far(row["rmse_dp_norm_deg"], p):
                 far.append(f)
     return "\n".join(lines), sorted(set(far))
@@ -147,9 +136,9 @@ def wall_md(results: dict) -> str:
         if not r or "timing" not in r:
             continue
         for name, w in r["timing"]["wall_per_step_us"].items():
-            p = PAPER_WALL_US.get(name)
-            paper = f"{p:.0f}" if p else "–"
-            lines.append(f"| {name} | {regime} | {w['do_step_us']:.1f} | {w['total_us']:.1f} | {paper} |")
+            p = paper.wall_per_step_us().get(name)
+            paper_us = f"{p:.0f}" if p else "–"
+            lines.append(f"| {name} | {regime} | {w['do_step_us']:.1f} | {w['total_us']:.1f} | {paper_us} |")
         t = r["timing"]
         if "run_wall_per_step_us" in t:  # a study-system run: all its instances
             total = sum(w["total_us"] for w in t["run_wall_per_step_us"].values())
@@ -185,15 +174,7 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
         parts += ["Where ours differ from the paper's by more than a factor of two:", ""]
         parts += [f"- **{NAMES[e]}**: {EXPLAIN[e]}" for e in far4]
         parts.append("")
-    parts += ["### Propagation and the filters", "",
-              "In the paper the filters are 2.7 (dynamic) and 22 (nominal) times better than gyro propagation. "
-              "That gap does not follow from the sensors the paper states (shared/NOTES.md): with 1 Hz resets to "
-              "the truth, gyro propagation's error is the IAM-20380's angle random walk over at most 1 s (about "
-              "0.01°, in both regimes alike), and a filter can improve on it only inside each 1 s interval, with a "
-              "magnetometer that cannot observe the rotation about the field. With the paper's Table 2 tuning the "
-              "filters assume a gyro about 100 times quieter than the simulated one (σ_v = 2.06e-6 instead of "
-              "1.75e-4 rad/s^½), so they follow the gyro and equal propagation. The `consistent` tuning "
-              "(its own table below, when run) shows what filters matched to the sensors give.", ""]
+    parts += ["### Propagation and the filters", "", propagation_md(results), ""]
     parts += ["### Eq. 27: each algorithm's RMSE θ_vect as a percentage of discretization's", "",
               percent_theta_md(results), "",
               "### Physics checks: filters against discretization, and the order of the algorithms", "",
@@ -205,10 +186,7 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
                   "The truth is still the plant's true attitude; the filters take 0.1° as their attitude "
                   "uncertainty at a reset. Ratios are to the paper's Table 4 (which used the truth).", "", t4d, "",
                   percent_theta_md(results, "_determined"), "", physics_md(results, "_determined"), "",
-                  "With a determined ADCS attitude every estimator restarts each second from an attitude that is "
-                  "off by the ADCS knowledge error (about 0.1°, the plant's Wahba solution), so that error is a "
-                  "floor for all five; the filters can remove only the part the magnetometer observes within one "
-                  "second, and a reset puts the ADCS error back.", ""]
+                  determined_md(results), ""]
     if any(k.endswith("_consistent") for k in results):
         t4c, _ = table4_md(results, "_consistent")
         parts += ["## Table 4 with the filters' `consistent` tuning", "",
@@ -221,10 +199,7 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
                   "This study ran the filters with the paper's Table 2 tuning only. `lctsim study --consistent` "
                   "adds them tuned to the sensors the plant simulates (estimator parameter `tuning` = 1) in the "
                   "same runs, with their own table here (it is left out of the default study to keep it under "
-                  "a minute on two cores). With that tuning USQUESD, which propagates the rate with the plant's "
-                  "torque, averages the gyro noise and beats propagation by about an order of magnitude, while "
-                  "USQUE still carries the gyro's angle random walk about the field direction and gains little.",
-                  ""]
+                  "a minute on two cores).", ""]
     t3, far3 = table3_md(results)
     parts += ["## Table 3: runs without reset (convergence study)", "",
               "θ_δp = ‖δp‖ (Eq. 24, the filters' `dp_norm`), and the true error of the same runs. Convergence "
@@ -236,8 +211,9 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
                   "magnetometer and with the step's innovation, so it depends on the tuning (Table 2 vs the "
                   "sensors) more than on the filter. The true error column is the one to compare filters by.", ""]
     parts += ["## Computational cost per step (measured inside the runs)", "", wall_md(results), "",
-              "The paper's MATLAB figures are its tic-toc totals (~20 s and ~300 s for 800 s at 200 Hz) per "
-              "step. Ours include the FMI call through pythonfmu (a few µs per call).", ""]
+              "The paper's MATLAB figures are its tic-toc totals for an 800 s run at 200 Hz "
+              "(`data/paper/computation.csv`) divided by its steps. Ours are measured around each FMI call "
+              "(`estimator implementation` in the set-up says which FMUs ran).", ""]
     figs = [("fig7", "Figure 7: plant angular velocity and quaternions, dynamic regime"),
             ("fig8", "Figure 8: plant angular velocity and quaternions, nominal regime"),
             ("fig9", "Figure 9: convergence of USQUE (and USQUESD) without reset, nominal above, dynamic below"),
@@ -272,16 +248,18 @@ def table4_text(results: dict, suffix: str = "") -> str:
         if all(v is None for v in vals):
             continue
         lines.append(f"{name:<24}" + "".join(f"{_f(v):>{w}}" for v, w in zip(vals, (18, 12, 17, 12))))
-        p = PAPER_TABLE4[e]
+        p = [paper.table4()[e][f"{m}_{r}"] for m in ("rmse_q_err_norm", "rmse_theta_deg") for r in REGIMES]
         lines.append(f"{'  paper':<24}" + "".join(f"{_f(v):>{w}}" for v, w in zip(p, (18, 12, 17, 12))))
     return "\n".join(lines)
 
-PAPER_ORDER = {r: sorted(NAMES, key=lambda e: -PAPER_TABLE4[e][2 + k]) for k, r in enumerate(REGIMES)}
-"""Table 4's algorithms from the largest to the smallest RMSE of theta_vect, per regime."""
+
+def paper_order(regime: str) -> list[str]:
+    """Table 4's algorithms from the largest to the smallest RMSE of theta_vect in ``regime``."""
+    return sorted(NAMES, key=lambda e: -paper.table4()[e][f"rmse_theta_deg_{regime}"])
 
 
 def physics_md(results: dict, suffix: str = "") -> str:
-    """The physics checks of issue 5 on one table: filters vs discretization, and the ordering."""
+    """The physics checks on one table: the filters against discretization, and the ordering."""
     lines = ["| regime | discretization / USQUE | discretization / USQUESD | ≥ 10× | our order (worst → best) "
              "| Table 4's order |", "| --- | --- | --- | --- | --- | --- |"]
     notes = []
@@ -294,9 +272,9 @@ def physics_md(results: dict, suffix: str = "") -> str:
         ratios = {f: th["discretization"] / th[f] for f in ("usque", "usquesd") if f in th}
         ok = all(x >= 10.0 for x in ratios.values())
         ours = sorted(th, key=lambda e: -th[e])
-        paper = [e for e in PAPER_ORDER[regime] if e in th]
+        order = [e for e in paper_order(regime) if e in th]
         lines.append(f"| {regime} | {_f(ratios.get('usque'), 3)} | {_f(ratios.get('usquesd'), 3)} | "
-                     f"{'yes' if ok else 'no'} | {' > '.join(ours)} | {' > '.join(paper)} |")
+                     f"{'yes' if ok else 'no'} | {' > '.join(ours)} | {' > '.join(order)} |")
         if not ok and "propagation" in th and suffix == "_determined":
             notes.append(
                 f"- **{regime}, filters < 10× better than discretization**: each estimator restarts every second "
@@ -312,9 +290,8 @@ def physics_md(results: dict, suffix: str = "") -> str:
                 f"propagation shows it, {_f(th['propagation'])}° RMS. A filter that only keeps that floor (the "
                 f"magnetometer cannot observe the rotation about the field, and a reset discards what it learnt) "
                 f"can be at most {_f(th['discretization'] / th['propagation'], 3)}× better than discretization. "
-                "The paper's ratio needs a satellite that turns ten times faster in this window than ours "
-                "(its discretization errors, 7.1° and 0.36°, mean ~0.2 and ~0.01 rad/s at 200–800 s).")
-        if ours != paper:
+                + _paper_rate_note(regime, th["discretization"]))
+        if ours != order:
             notes.append(
                 f"- **{regime}, order differs from Table 4**: ours is {' > '.join(ours)}. "
                 + ("Linear extrapolation beats the gyro-based estimates because the motion is smooth at the 1 s "
@@ -331,3 +308,80 @@ def physics_md(results: dict, suffix: str = "") -> str:
                    if th.get("usquesd", 1e9) < 0.8 * th.get("usque", 0) else ""))
     return "\n".join(lines + ([""] + notes if notes else []))
 
+
+
+def _theta(results: dict, run: str, e: str):
+    r = results.get(run)
+    return r.get("table4", {}).get(e, {}).get("rmse_theta_deg") if r else None
+
+
+def _rate_from_discretization(theta_deg: float) -> float:
+    """The body rate, rad/s, that gives discretization's RMSE ``theta_deg`` when it holds an attitude
+    for a 1 s ADCS interval: the angle grows as omega * age with the age uniform on [0, 1) s, whose
+    RMS is omega / sqrt(3) s."""
+    return math.radians(theta_deg) * math.sqrt(3.0)
+
+
+def _paper_rate_note(regime: str, ours_discretization_deg: float) -> str:
+    p = paper.table4()["discretization"][f"rmse_theta_deg_{regime}"]
+    return (f"The paper's ratio needs the satellite to turn faster in this window than ours: its discretization "
+            f"error, {_f(p)}°, means about {_f(_rate_from_discretization(p), 2)} rad/s, ours "
+            f"{_f(ours_discretization_deg)}° about {_f(_rate_from_discretization(ours_discretization_deg), 2)} rad/s "
+            f"({_f(p / ours_discretization_deg, 2)}× slower).")
+
+
+def propagation_md(results: dict, suffix: str = "") -> str:
+    """Gyro propagation against the filters, the paper's ratio beside ours, and why they differ
+    when they do (computed from the runs: nothing is said of a run that did not happen)."""
+    lines = ["| regime | propagation / USQUE, paper | ours | propagation / USQUESD, paper | ours |",
+             "| --- | --- | --- | --- | --- |"]
+    follow = []
+    for regime in REGIMES:
+        p4 = paper.table4()
+        col = f"rmse_theta_deg_{regime}"
+        prop = _theta(results, regime + suffix, "propagation")
+        cells = []
+        for f in ("usque", "usquesd"):
+            ours = _theta(results, regime + suffix, f)
+            cells += [_f(p4["propagation"][col] / p4[f][col], 3),
+                      _f(prop / ours, 3) if prop is not None and ours else "–"]
+            if prop is not None and ours and abs(ours - prop) < 0.1 * prop:
+                follow.append(f"{NAMES[f]} ({regime}: {_f(ours)}° against propagation's {_f(prop)}°)")
+        if prop is not None:
+            lines.append(f"| {regime} | " + " | ".join(cells) + " |")
+    if len(lines) == 2:
+        return "Not run (no propagation and filter results)."
+    text = "\n".join(lines)
+    if follow:
+        text += ("\n\nWithin 10 % of gyro propagation: " + "; ".join(follow) + ". With 1 Hz resets to the truth, "
+                 "propagation's error is the gyro's angle random walk over at most 1 s, and a filter can improve on "
+                 "it only inside each 1 s interval, with a magnetometer that cannot observe the rotation about the "
+                 "field. A filter whose tuning assumes a gyro much quieter than the simulated one (the paper's "
+                 "Table 2 against the IAM-20380's data sheet, `docs/notes.md`) follows the gyro and equals "
+                 "propagation.")
+    return text
+
+
+def determined_md(results: dict) -> str:
+    """What the determined ADCS attitude costs each estimator, from the runs that ran."""
+    rows = []
+    for regime in REGIMES:
+        for e in NAMES:
+            truth, det = _theta(results, regime, e), _theta(results, f"{regime}_determined", e)
+            if truth is not None and det is not None:
+                rows.append((regime, e, truth, det))
+    if not rows:
+        return ""
+    lines = ["| regime | algorithm | RMSE θ_vect [deg], truth | determined | ratio |",
+             "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {r} | {NAMES[e]} | {_f(t)} | {_f(d)} | {_f(d / t, 3)} |" for r, e, t, d in rows]
+    floor = {r: min(d for rr, _, _, d in rows if rr == r) for r in {row[0] for row in rows}}
+    gyro_based = ("propagation", "usque", "usquesd")
+    worse = [r for r in floor if all(d > 2 * t for rr, e, t, d in rows if rr == r and e in gyro_based)]
+    if worse:
+        lines += ["", "In " + " and ".join(f"the {r} regime" for r in sorted(worse)) + " propagation and the "
+                  "filters are more than twice worse with the determined attitude (smallest error of all: "
+                  + ", ".join(f"{_f(floor[r])}° {r}" for r in sorted(worse)) + "): each restarts every second from "
+                  "an attitude off by the ADCS knowledge error, a floor the filters can lower only by what the "
+                  "magnetometer observes within one second, and each reset puts it back."]
+    return "\n".join(lines)

@@ -1,10 +1,10 @@
 """The co-simulation system described once, in code, and written as SSP 1.0 files into ``ssp/``.
 
-What the files say (``shared/ICD.md``):
+What the files say (``docs/interface.md``):
 
 - ``SystemStructure.ssd``: the plant ``CubeSatPlant`` and the five estimators as components
   (FMU sources ``resources/<ModelIdentifier>.fmu``), their connectors, one connection from the
-  plant to every estimator input of the ICD, each component's period as the Open Simulation
+  plant to every estimator input of docs/interface.md, each component's period as the Open Simulation
   Platform annotation ``<osp:StepSizeHint value="..."/>`` (what libcosim reads), a default
   experiment (0 to 800 s) whose OSP annotation gives libcosim's fixed-step base step (the
   greatest common divisor of the periods).
@@ -57,6 +57,8 @@ from pathlib import Path
 
 from lxml import etree
 
+from orchestrator import paper
+
 ROOT = Path(__file__).resolve().parent.parent
 SSP_DIR = ROOT / "ssp"
 
@@ -68,15 +70,15 @@ NS = {
 }
 OSP_ANNOTATION_TYPE = "com.opensimulationplatform"
 TICK_S = Fraction(1, 1_000_000)
-"""The master's time base (ICD: 1 tick = 1 µs); every period is a whole number of ticks."""
+"""The master's time base (docs/interface.md: 1 tick = 1 µs); every period is a whole number of ticks."""
 
-STOP_TIME_S = 800.0
+STOP_TIME_S = paper.stop_time_s()
 DEFAULT_PERIOD_S = 0.005
 
 
 @dataclass(frozen=True)
 class Var:
-    """An FMI variable of the ICD: ``name`` (vector base name), length ``n`` (None: scalar), type."""
+    """An FMI variable of docs/interface.md: ``name`` (vector base name), length ``n`` (None: scalar), type."""
 
     name: str
     n: int | None = None
@@ -125,7 +127,7 @@ class Component:
 
 def components(plant_period_s: float = DEFAULT_PERIOD_S, estimator_period_s: float = DEFAULT_PERIOD_S
                ) -> tuple[Component, ...]:
-    """The system: the plant and the five estimators of the ICD, in the master's stepping order."""
+    """The system: the plant and the five estimators of docs/interface.md, in the master's stepping order."""
     est = estimator_period_s
     return (
         Component("plant", "CubeSatPlant", (), PLANT_OUTPUTS, plant_period_s, is_plant=True, estimator=""),
@@ -220,21 +222,8 @@ class Scenario:
 
 
 def _plant_regimes() -> dict[str, dict]:
-    """Plant parameter values per regime: the plant's own ``plant_src.scenarios`` when it exists.
-
-    The fallback is the paper's scenario section (dynamic: omega0 = [0.22, 0.24, 0.24] rad/s,
-    detumbling; nominal: omega0 = [0.01, 0.01, 0.01] rad/s, wheel pointing law; both from
-    q0 = [0, 0, 0, 1]).
-    """
-    regimes = {
-        "dynamic": {"q0": [0.0, 0.0, 0.0, 1.0], "omega0": [0.22, 0.24, 0.24], "control_mode": 2},
-        "nominal": {"q0": [0.0, 0.0, 0.0, 1.0], "omega0": [0.01, 0.01, 0.01], "control_mode": 1},
-    }
-    try:
-        from plant_src.scenarios import scenario as plant_scenario
-    except ImportError:
-        return regimes
-    return {name: plant_scenario(name) for name in regimes}
+    """Plant parameter values per regime, from the paper's scenarios in ``data/paper/scenarios.toml``."""
+    return {name: paper.scenario(name) for name in paper.REGIMES}
 
 
 REGIME_CODE = {"dynamic": 0, "nominal": 1}
@@ -244,7 +233,7 @@ DEFAULT_SEED = 1
 
 
 SCENARIO_PLANT_EXTRA: dict[str, dict] = {
-    # Plant values the study adds to ``plant_src.scenarios`` (none today). The dynamic regime is
+    # Plant values the study adds to the paper's scenarios (none today). The dynamic regime is
     # the plant's own detumbling mode: B-dot on the magnetorquers plus wheel rate damping at the
     # plant's default gain (0.006 1/s), which brings |omega| below 0.01 rad/s after ~560 s — the
     # time scale of the paper's Figure 7 ("lower than 1e-2 rad/s after about 800 s"). B-dot alone
@@ -327,7 +316,7 @@ def _fmt(x: float) -> str:
 
 
 def ticks(period_s: float) -> int:
-    """A period as a whole number of ticks (ICD); raises if it is not one."""
+    """A period as a whole number of ticks (docs/interface.md); raises if it is not one."""
     f = Fraction(str(period_s)) / TICK_S
     if f.denominator != 1 or f <= 0:
         raise ValueError(f"period {period_s} s is not a positive whole number of {float(TICK_S)} s ticks")
@@ -348,7 +337,7 @@ def ssd_tree(default_scenario: str = "dynamic", plant_period_s: float = DEFAULT_
     comps = tuple(c for c in components(plant_period_s, estimator_period_s) if include is None or c.name in include)
     order = [default_scenario] + [s for s in SCENARIO_ORDER if s != default_scenario]
     return _system_tree(comps, lambda c: [set_file(sc, set_kind(c)) for sc in order], "cubesat_lct",
-                        "6U CubeSat plant with ADCS and LCT sensors, and five LCT attitude estimators (shared/ICD.md)",
+                        "6U CubeSat plant with ADCS and LCT sensors, and five LCT attitude estimators",
                         stop_time_s)
 
 
