@@ -255,7 +255,21 @@ def run_study(args) -> int:
     return 1 if failed else 0
 
 
+def _configure_campaign(p):
+    from orchestrator.campaign import command
+
+    command.configure(p)
+
+
+def _run_campaign(args) -> int:
+    from orchestrator.campaign import command
+
+    return command.run(args)
+
+
 COMMANDS = {
+    "campaign": ("many runs of one system over a design of factors, on Dask; one table, statistics, report",
+                 _configure_campaign, _run_campaign),
     "run": ("co-simulate one scenario from the SSP files and write its results", configure_run, run_run),
     "study": ("the paper's study: both regimes, five estimators, convergence runs, tables, figures, report",
               configure_study, run_study),

@@ -1,0 +1,1 @@
+"""Statistics, figures and ``campaign_report.md`` of a campaign's table (filled below)."""
