@@ -72,8 +72,8 @@ TICK = 1e-6
 ) = range(36)
 N_PF = 36
 # ---- int parameters pi ---------------------------------------------------------------------------
-I_MODE, I_GAINFORM, I_KNOW, I_DIST, I_LCT, I_ADCS, I_SUB, I_NSURF = range(8)
-N_PI = 8
+I_MODE, I_GAINFORM, I_KNOW, I_DIST, I_LCT, I_ADCS, I_SUB, I_NSURF, I_TORQK = range(9)
+N_PI = 9
 # ---- int state ist -------------------------------------------------------------------------------
 S_T, S_COUNT, S_RL, S_RA, S_BPREV = range(5)
 N_IST = 5
@@ -90,7 +90,8 @@ A_MAGN = 26  # magnetometer output (3)
 A_QADCS = 29  # telemetry attitude (4)
 A_WADCS = 33  # telemetry rate (3)
 A_NVEC = 36  # vector observations used by the last determination
-N_AUX = 37
+A_TAUC = 37  # wheel motor torques as commanded, without their torque error (4; torque_knowledge 1)
+N_AUX = 41
 # ---- packed float state fs = [x (11) | aux | xg (3x4) | RK4 work (5x11)] -----------------------------
 FS_X = 0
 FS_AUX = 11
@@ -550,9 +551,16 @@ def do_adcs(x, t_s, pf, pi, inertia, w_axes, w_pinv, pq, igrf, gyro_bias_adcs, a
         )
         for c in range(4):
             aux[A_TAU + c] = tau[c]
+        if pi[I_TORQK] == 1:
+            # the same law without the wheels' torque error: what the ADCS commanded
+            tau_c = wheel_torques(u, w_det, h_w, w_axes, w_pinv, pf[F_TAUMAX], pf[F_HMAX], period, rn[18:22], 0.0,
+                                  mode == 1)
+            for c in range(4):
+                aux[A_TAUC + c] = tau_c[c]
     else:
         for c in range(4):
             aux[A_TAU + c] = 0.0
+            aux[A_TAUC + c] = 0.0
         for c in range(3):
             aux[A_MTQ + c] = 0.0
 
@@ -611,9 +619,26 @@ def write_outputs(x, tick, pf, pi, inertia, w_axes, pq, surfaces, m_res, igrf, a
         out[O_TAUW + c] = aux[A_TAU + c]
         out[O_WSPD + c] = x[7 + c] / pf[F_JW] - (w_axes[0, c] * w0 + w_axes[1, c] * w1 + w_axes[2, c] * w2)
     # M = tau_ext - W tau_m - omega x (W h_w)  (Eq. 14 with wheels)
-    out[O_TORQUE + 0] = tx - ux - (w1 * hz - w2 * hy)
-    out[O_TORQUE + 1] = ty - uy - (w2 * hx - w0 * hz)
-    out[O_TORQUE + 2] = tz - uz - (w0 * hy - w1 * hx)
+    if pi[I_TORQK] == 0:
+        out[O_TORQUE + 0] = tx - ux - (w1 * hz - w2 * hy)
+        out[O_TORQUE + 1] = ty - uy - (w2 * hx - w0 * hz)
+        out[O_TORQUE + 2] = tz - uz - (w0 * hy - w1 * hx)
+    elif pi[I_TORQK] == 1:
+        # the actuators as commanded: torquer dipole x b_B, commanded wheel torques, their momentum
+        bc = scr[24:27]
+        mv3_into(a, b_n, bc)
+        mx, my, mz = aux[A_MTQ], aux[A_MTQ + 1], aux[A_MTQ + 2]
+        cx = cy = cz = 0.0
+        for c in range(4):
+            cx += w_axes[0, c] * aux[A_TAUC + c]
+            cy += w_axes[1, c] * aux[A_TAUC + c]
+            cz += w_axes[2, c] * aux[A_TAUC + c]
+        out[O_TORQUE + 0] = (my * bc[2] - mz * bc[1]) - cx - (w1 * hz - w2 * hy)
+        out[O_TORQUE + 1] = (mz * bc[0] - mx * bc[2]) - cy - (w2 * hx - w0 * hz)
+        out[O_TORQUE + 2] = (mx * bc[1] - my * bc[0]) - cz - (w0 * hy - w1 * hx)
+    else:
+        for c in range(3):
+            out[O_TORQUE + c] = 0.0
     out[O_TEXT] = tx
     out[O_TEXT + 1] = ty
     out[O_TEXT + 2] = tz

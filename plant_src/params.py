@@ -60,6 +60,14 @@ class PlantParams:
         "int",
         valid=Choice((0, 1), "truth, determined"),
     )
+    torque_knowledge: int = _p(
+        0,
+        "-",
+        "what the torque output carries: 0 = the true total torque M of Eq. 14, 1 = the commanded actuator "
+        "torque only (wheels and torquers as commanded, no disturbances, no actuator noise), 2 = zero",
+        "int",
+        valid=Choice((0, 1, 2), "true total, commanded, zero"),
+    )
     control_mode: int = _p(
         1,
         "-",

@@ -55,7 +55,9 @@ OUTPUTS = {
         K.O_TORQUE,
         3,
         "N.m",
-        "total torque M of Eq. 14 (I dw/dt + w x Iw = M), wheels included, B frame",
+        "torque sent to USQUESD, B frame: with torque_knowledge 0 the total torque M of Eq. 14 "
+        "(I dw/dt + w x Iw = M), wheels included; 1 the actuators as commanded (no disturbances, no wheel "
+        "torque error); 2 zero",
     ),
     "eps_adcs": (K.O_EPS, 3, "rad", "ADCS pointing error [alpha_x, alpha_y, alpha_z] of Eq. 16, B frame"),
     # the ADCS's own determination, whatever adcs_knowledge: what q_adcs/omega_adcs carry with
@@ -186,6 +188,7 @@ class CubeSatPlant:
         )
         pi[K.I_DIST], pi[K.I_LCT], pi[K.I_ADCS], pi[K.I_SUB] = int(bool(p.disturbances)), lct, adcs, sub
         pi[K.I_NSURF] = len(self.surfaces)
+        pi[K.I_TORQK] = int(p.torque_knowledge)
         self.pi = pi
 
         ss = np.random.SeedSequence(int(p.seed))

@@ -12,6 +12,7 @@ _ICD_FIRST = (
     "omega0",
     "seed",
     "adcs_knowledge",
+    "torque_knowledge",
     "control_mode",
     "disturbances",
     "adcs_period",
