@@ -56,7 +56,10 @@ def summary(x: np.ndarray, rng: np.random.Generator) -> dict:
 
 def conditions(c, table) -> list[str]:
     """The list factors that define a condition (not the seed, not sampled or derived values)."""
-    return [k for k, v in c.factors.items() if isinstance(v, list) and k != "plant.seed"
+    import re
+
+    swept = {n for e in c.derived.values() for n in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", e)}
+    return [k for k, v in c.factors.items() if isinstance(v, list) and k != "plant.seed" and k not in swept
             and table[k].nunique() < len(table)]
 
 
@@ -104,7 +107,9 @@ def rate_factor(table) -> float:
     ok = table[table["status"] == "ok"]
     if "discretization.rmse_theta_deg" in ok and len(ok):
         k = ok["discretization.rmse_theta_deg"] * DEG / ok["mean_body_rate_rad_s"]
-        k = k[np.isfinite(k)]
+        # runs whose discretization is reset at 1 Hz (a hold of T = 1 s gives 0.58 s; a run
+        # without reset gives hundreds)
+        k = k[np.isfinite(k) & (k < 2.0)]
         if len(k):
             return float(np.median(k))
     return 1.0 / math.sqrt(3.0)
@@ -122,15 +127,20 @@ def fig_box(table, cond, ests, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     gs = groups(table, cond)
-    fig, axes = plt.subplots(1, len(gs), figsize=(max(5, 3.2 * len(gs)), 4.2), sharey=True, squeeze=False)
-    for ax, (label, g) in zip(axes[0], gs):
+    ncol = min(4, len(gs))
+    nrow = math.ceil(len(gs) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(max(5, 3.2 * ncol), 3.6 * nrow), sharey=True, squeeze=False)
+    for ax in axes.flat[len(gs):]:
+        ax.set_visible(False)
+    for ax, (label, g) in zip(axes.flat, gs):
         data = [g[f"{e}.rmse_theta_deg"].dropna().to_numpy() for e in ests]
         ax.boxplot(data, whis=(5, 95))
         ax.set_xticks(range(1, len(ests) + 1), [e[:6] for e in ests], rotation=45)
         ax.set_yscale("log")
         ax.set_title(label, fontsize=8)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].set_ylabel("RMSE θ_vect [deg]")
+    for row in axes:
+        row[0].set_ylabel("RMSE θ_vect [deg]")
     fig.suptitle("RMSE θ_vect per estimator and condition (box: quartiles, whiskers: 5-95 %)", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -145,13 +155,16 @@ def fig_rate(table, cond, ests, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    markers = "osD^v<>ph*"
+    from matplotlib.lines import Line2D
+
+    fig, ax = plt.subplots(figsize=(10, 5.5))
+    markers = "osD^v<>ph*P"
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for j, (label, g) in enumerate(groups(table, cond)):
+    gs = groups(table, cond)
+    for j, (label, g) in enumerate(gs):
         for i, e in enumerate(ests):
             ax.loglog(g["mean_body_rate_rad_s"], g[f"{e}.rmse_theta_deg"], markers[j % len(markers)], ms=4,
-                      color=colors[i % len(colors)], alpha=0.7, label=f"{e} ({label})")
+                      color=colors[i % len(colors)], alpha=0.7)
     rates = paper_rates(table)
     paper = paper_table4()
     for i, e in enumerate(ests):
@@ -166,7 +179,11 @@ def fig_rate(table, cond, ests, path: Path) -> Path:
     ax.set_title("RMSE against body rate; X: the paper's Table 4 at the rates its discretization RMSE implies",
                  fontsize=8)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
+    handles = [Line2D([], [], color=colors[i % len(colors)], marker="o", ls="", label=e) for i, e in enumerate(ests)]
+    handles += [Line2D([], [], color="k", marker=markers[j % len(markers)], ls="", label=label)
+                for j, (label, _) in enumerate(gs)]
+    handles.append(Line2D([], [], color="gray", marker="X", ms=9, mec="k", ls="", label="paper, Table 4"))
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -179,7 +196,7 @@ def fig_cdf(table, cond, ests, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(11, 5))
     styles = ["-", "--", ":", "-."]
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for j, (label, g) in enumerate(groups(table, cond)):
@@ -193,14 +210,15 @@ def fig_cdf(table, cond, ests, path: Path) -> Path:
     ax.set_ylabel("fraction of runs with RMSE ≤ x")
     ax.set_title("Empirical CDF of RMSE θ_vect per estimator and condition", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
+    n = len(ax.get_lines())
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), ncol=1 + n // 22)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def tenfold_rates(table, cond, ests) -> list[str]:
+def tenfold_rates(table, cond, ests, rates=None) -> list[str]:
     """Per filter and condition: the lowest measured rate above which every run is 10× better than
     discretization (%θ ≤ 10 %), from the runs themselves."""
     lines = []
@@ -211,6 +229,7 @@ def tenfold_rates(table, cond, ests) -> list[str]:
             if e == "discretization" or col not in g:
                 continue
             good = (g[col] <= 10.0).to_numpy()
+            cross = 0.0
             r = g["mean_body_rate_rad_s"].to_numpy()
             if good.all():
                 txt = f"at every measured rate (from {r[0]:.3g} rad/s)"
@@ -218,7 +237,16 @@ def tenfold_rates(table, cond, ests) -> list[str]:
                 txt = f"at no measured rate up to {r[-1]:.3g} rad/s"
             else:
                 k = np.flatnonzero(~good)[-1]
-                txt = f"above {r[k]:.3g} rad/s (first run 10× better from {r[k + 1]:.3g} rad/s on)"
+                p = g[col].to_numpy()
+                # log-log interpolation of %θ = 10 % between the two runs around it
+                f = math.log(p[k] / 10.0) / math.log(p[k] / p[k + 1]) if p[k + 1] > 0 and p[k] > p[k + 1] else 1.0
+                cross = math.exp(math.log(r[k]) + f * math.log(r[k + 1] / r[k]))
+                txt = (f"above ≈ {cross:.3g} rad/s (log-log interpolation between the runs at {r[k]:.3g} rad/s, "
+                       f"%θ = {p[k]:.3g} %, and {r[k + 1]:.3g} rad/s, %θ = {p[k + 1]:.3g} %)")
+            if rates:
+                above = [k for k, v in rates.items() if good[-1] and (good.all() or v > cross)]
+                txt += ("; the paper's " + (" and ".join(above) if above else "no") + " regime lies above it"
+                        if not (not good[-1]) else "")
             lines.append(f"- {e}, {label}: {txt}")
     return lines
 
@@ -259,7 +287,7 @@ def write_report(c) -> Path:
                   "1 s hold). The paper's discretization RMSEs imply " +
                   ", ".join(f"{r:.3g} rad/s ({k})" for k, r in rates.items()) + ".", "",
                   "Where each filter is 10× better than discretization (%θ ≤ 10 %), from these runs:", "",
-                  *tenfold_rates(table, cond, ests), ""]
+                  *tenfold_rates(table, cond, ests, rates), ""]
         f1 = fig_box(table, cond, ests, figs / "box_rmse.png")
         f2 = fig_rate(table, cond, ests, figs / "rmse_vs_rate.png")
         f3 = fig_cdf(table, cond, ests, figs / "cdf_rmse.png")
