@@ -43,11 +43,11 @@ import itertools
 import json
 import math
 import operator
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 DISTRIBUTIONS = ("uniform", "loguniform")
 _KEYS = {"system", "parameter_set", "duration_s", "window_s", "output", "seeds", "components", "metrics",

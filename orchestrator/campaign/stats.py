@@ -31,7 +31,7 @@ def paper_table4() -> dict:
     """The paper's Table 4 RMSE θ_vect (deg) by estimator and regime, from where the project keeps it."""
     from orchestrator import report
 
-    t = getattr(report, "PAPER_TABLE4")
+    t = report.PAPER_TABLE4
     return {e: {"dynamic": v[2], "nominal": v[3]} for e, v in t.items()}
 
 
@@ -154,14 +154,13 @@ def fig_rate(table, cond, ests, path: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
     from matplotlib.lines import Line2D
 
     fig, ax = plt.subplots(figsize=(10, 5.5))
     markers = "osD^v<>ph*P"
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     gs = groups(table, cond)
-    for j, (label, g) in enumerate(gs):
+    for j, (_label, g) in enumerate(gs):
         for i, e in enumerate(ests):
             ax.loglog(g["mean_body_rate_rad_s"], g[f"{e}.rmse_theta_deg"], markers[j % len(markers)], ms=4,
                       color=colors[i % len(colors)], alpha=0.7)
