@@ -120,11 +120,26 @@ def paper_rates(table) -> dict:
     return {regime: v * DEG / k for regime, v in paper_table4()["discretization"].items()}
 
 
-def fig_box(table, cond, ests, path: Path) -> Path:
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    fig.clf()
+    _pyplot().close(fig)
+    return path
+
+
+def fig_box(table, cond, ests, path: Path) -> Path:
+    plt = _pyplot()
 
     gs = groups(table, cond)
     ncol = min(4, len(gs))
@@ -142,18 +157,11 @@ def fig_box(table, cond, ests, path: Path) -> Path:
     for row in axes:
         row[0].set_ylabel("RMSE θ_vect [deg]")
     fig.suptitle("RMSE θ_vect per estimator and condition (box: quartiles, whiskers: 5-95 %)", fontsize=9)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def fig_rate(table, cond, ests, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     from matplotlib.lines import Line2D
 
     fig, ax = plt.subplots(figsize=(10, 5.5))
@@ -183,17 +191,11 @@ def fig_rate(table, cond, ests, path: Path) -> Path:
                 for j, (label, _) in enumerate(gs)]
     handles.append(Line2D([], [], color="gray", marker="X", ms=9, mec="k", ls="", label="paper, Table 4"))
     ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def fig_cdf(table, cond, ests, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     fig, ax = plt.subplots(figsize=(11, 5))
     styles = ["-", "--", ":", "-."]
@@ -211,10 +213,7 @@ def fig_cdf(table, cond, ests, path: Path) -> Path:
     ax.grid(True, which="both", alpha=0.3)
     n = len(ax.get_lines())
     ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), ncol=1 + n // 22)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def tenfold_rates(table, cond, ests, rates=None) -> list[str]:
