@@ -15,6 +15,7 @@ import numpy as np
 
 from estimator_src.base import FMU_NONFINITE, L_NDIAG, fmu_first_nonfinite, fmu_write_outputs
 from lct_common.attitude import (
+    dp_mult_into,
     dp_to_dq_t,
     dq_to_dp_t,
     normalize_into,
@@ -203,11 +204,10 @@ def repair_spd(p, floor_rel=1e-12, floor_abs=1e-30):
     symmetrize(p)
 
 
-@njit
 def weights():
-    w = np.full(N_SIGMA, 0.5 / (N + LAMBDA))
-    w[0] = LAMBDA / (N + LAMBDA)
-    return w
+    """The sigma-point weights ``W_0 = lambda / (n + lambda)``, ``W_i = 1 / (2 (n + lambda))`` (a copy of
+    :data:`W_SIGMA`)."""
+    return W_SIGMA.copy()
 
 
 @njit
@@ -304,32 +304,10 @@ def measurement_update_ws(chi, x, p, zs, z, r_diag, w, wk):
         pzz[i, i] += r_diag[i]
         for j in range(i + 1, m):
             pzz[j, i] = pzz[i, j]
-    # Cholesky factor of Pzz in place (lower triangle; chol_lower's arithmetic), then the gain
-    # K = Pxz Pzz^-1 row by row (chol_solve_right's)
-    for j in range(m):
-        acc = pzz[j, j]
-        for k in range(j):
-            acc -= pzz[j, k] * pzz[j, k]
-        if not (acc > 0.0) or not math.isfinite(acc):
-            return False
-        d = math.sqrt(acc)
-        pzz[j, j] = d
-        for i in range(j + 1, m):
-            acc = pzz[i, j]
-            for k in range(j):
-                acc -= pzz[i, k] * pzz[j, k]
-            pzz[i, j] = acc / d
-    for r in range(N):
-        for i in range(m):
-            acc = pxz[r, i]
-            for j in range(i):
-                acc -= pzz[i, j] * gain[r, j]
-            gain[r, i] = acc / pzz[i, i]
-        for i in range(m - 1, -1, -1):
-            acc = gain[r, i]
-            for j in range(i + 1, m):
-                acc -= pzz[j, i] * gain[r, j]
-            gain[r, i] = acc / pzz[i, i]
+    # K = Pxz Pzz^-1 through the Cholesky factor of Pzz, made in place
+    if not chol_lower(pzz, pzz):
+        return False
+    chol_solve_right(pzz, pxz, gain)
     for i in range(N):
         acc = 0.0
         for j in range(m):
@@ -463,6 +441,42 @@ class FilterState:
         if n > s[S_LOG_AT]:
             s[S_LOG_AT] = 10 ** math.ceil(math.log10(n + 0.5)) - 1
             log.warning("%s covariance was not positive definite; repaired (%d so far)", what, int(n))
+
+
+@njit
+def fold_attitude_error(x, s, q_ref, q_hat):
+    """The fold and reset of the attitude error: ``dp_norm = |dp|`` (paper Eq. 24) into ``s``,
+    ``q_hat = dq(dp) (x) q_ref`` normalised (Eq. 9), then ``dp := 0``."""
+    s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
+    normalize_into(q_hat)
+    x[0] = 0.0
+    x[1] = 0.0
+    x[2] = 0.0
+
+
+@njit
+def add_process_noise(p, q_att, q_rest):
+    """``P += blkdiag(q_att I3, q_rest I3)``: the attitude and the second block of both filters' state."""
+    for i in range(3):
+        p[i, i] += q_att
+        p[3 + i, 3 + i] += q_rest
+
+
+@njit
+def close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_att, q_rest):
+    """The end of both filters' prediction, once the model has propagated the sigma points ``chi``
+    (second block) and their quaternions ``qs``: their local errors about the propagated centre,
+    the predicted moments plus ``blkdiag(q_att I3, q_rest I3)``, ``q_ref = qs[0]`` (the sigma points
+    stay valid for the next measurement update) and the output ``q_hat = dq(dp) (x) q_ref``."""
+    to_local_errors(chi, qs)
+    predicted_moments(chi, x, p, W_SIGMA)
+    add_process_noise(p, q_att, q_rest)
+    for i in range(4):
+        q_ref[i] = qs[0, i]
+    s[S_HAVE_SIGMA] = 1.0
+    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
+    normalize_into(q_hat)
 
 
 @njit

@@ -81,8 +81,6 @@ from estimator_src.base import (
 )
 from estimator_src.tuning import CONSISTENT, DYNAMIC, UsqueTuning, usque_tuning
 from estimator_src.unscented import (
-    A_GRP,
-    F_GRP,
     N_SIGMA,
     R_CNT,
     R_DIAG,
@@ -97,17 +95,18 @@ from estimator_src.unscented import (
     S_SKIPPED,
     W_SIGMA,
     FilterState,
+    add_process_noise,
+    close_prediction,
     draw_sigma,
     filter_ok,
     filter_save,
     filter_undo,
+    fold_attitude_error,
     kernel_views,
     measurement_update_ws,
-    predicted_moments,
     reset_attitude,
-    to_local_errors,
 )
-from lct_common.attitude import dp_mult_into, normalize_into, rotate_t, rotvec_step_t
+from lct_common.attitude import rotate_t, rotvec_step_t
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
@@ -159,35 +158,19 @@ def usque_advance(st, h, omega_L, b_magn_L, b_N):
     if not magn_ok or not measurement_update_ws(chi, x, p, ys, y_B, r_diag[0:3], W_SIGMA, wk):
         s[S_SKIPPED] += 1.0  # a rejected sample or a degenerate measurement: keep the prediction
     # -- 2. fold dp into the attitude, then reset dp (Eq. 9, 24) -------------------------------
-    s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
-    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
-    normalize_into(q_hat)
-    x[0] = 0.0
-    x[1] = 0.0
-    x[2] = 0.0
+    fold_attitude_error(x, s, q_ref, q_hat)
     # -- 3. sigma points of (x, P + Qbar) about q_hat (Eq. 19) ---------------------------------
     q_att = 0.5 * h * (sigma_v * sigma_v - sigma_u * sigma_u * h * h / 6.0)
     q_bias = 0.5 * h * sigma_u * sigma_u
-    for i in range(3):
-        p[i, i] += q_att
-        p[3 + i, 3 + i] += q_bias
+    add_process_noise(p, q_att, q_bias)
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate each sigma point with its own bias ----------------------------------------
     for k in range(N_SIGMA):
         # omega_B = R_LCT<-B (omega_gyro - beta_k), R = diag(-1, -1, 1) (Eq. 1)
         qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = rotvec_step_t(-(g0 - chi[k, 3]), -(g1 - chi[k, 4]), g2 - chi[k, 5],
                                                                h, qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3])
-    to_local_errors(chi, qs)
     # -- 5. predicted mean and covariance, plus Qbar again --------------------------------------
-    predicted_moments(chi, x, p, W_SIGMA)
-    for i in range(3):
-        p[i, i] += q_att
-        p[3 + i, 3 + i] += q_bias
-    for i in range(4):
-        q_ref[i] = qs[0, i]
-    s[S_HAVE_SIGMA] = 1.0
-    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
-    normalize_into(q_hat)
+    close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_att, q_bias)
     # -- outputs: the bias-corrected rate in body axes, the diagnostics ---------------------------
     omega_hat[0] = -(g0 - x[3])
     omega_hat[1] = -(g1 - x[4])

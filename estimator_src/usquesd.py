@@ -93,8 +93,6 @@ from estimator_src.base import (
 )
 from estimator_src.tuning import CONSISTENT, DYNAMIC, INERTIA_DEFAULT, UsquesdTuning, usquesd_tuning
 from estimator_src.unscented import (
-    A_GRP,
-    F_GRP,
     N_SIGMA,
     R_CNT,
     R_DIAG,
@@ -109,17 +107,18 @@ from estimator_src.unscented import (
     S_SKIPPED,
     W_SIGMA,
     FilterState,
+    add_process_noise,
+    close_prediction,
     draw_sigma,
     filter_ok,
     filter_save,
     filter_undo,
+    fold_attitude_error,
     kernel_views,
     measurement_update_ws,
-    predicted_moments,
     reset_attitude,
-    to_local_errors,
 )
-from lct_common.attitude import dp_mult_into, normalize_into, rotate_t, rotvec_step_t
+from lct_common.attitude import rotate_t, rotvec_step_t
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
@@ -220,21 +219,14 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
     if not updated:
         s[S_SKIPPED] += 1.0
     # -- 2. fold and reset dp ------------------------------------------------------------------
-    s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
-    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
-    normalize_into(q_hat)
-    x[0] = 0.0
-    x[1] = 0.0
-    x[2] = 0.0
+    fold_attitude_error(x, s, q_ref, q_hat)
     # -- 3. sigma points of P + Qbar, Qbar = Q / 2 (Eq. 22) --------------------------------------
     # with a held rate the rate noise acts at the sample instants only (after the step); with the
     # midpoint rate it acts during the step: half before the propagation, half after
     q_dp = 0.5 * sigma_q_dp * sigma_q_dp
     q_om_post = sigma_q_omega * sigma_q_omega if hold_rate else 0.5 * sigma_q_omega * sigma_q_omega
     q_om_pre = sigma_q_omega * sigma_q_omega - q_om_post
-    for i in range(3):
-        p[i, i] += q_dp
-        p[3 + i, 3 + i] += q_om_pre
+    add_process_noise(p, q_dp, q_om_pre)
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate rate (Eq. 14) and attitude of every sigma point with its own rate --------
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
@@ -250,17 +242,8 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
             w0, w1, w2 = mid0, mid1, mid2
         qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = rotvec_step_t(w0, w1, w2, h, qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3])
         chi[k, 3], chi[k, 4], chi[k, 5] = e0, e1, e2
-    to_local_errors(chi, qs)
     # -- 5. predicted moments plus Qbar ---------------------------------------------------------
-    predicted_moments(chi, x, p, W_SIGMA)
-    for i in range(3):
-        p[i, i] += q_dp
-        p[3 + i, 3 + i] += q_om_post
-    for i in range(4):
-        q_ref[i] = qs[0, i]
-    s[S_HAVE_SIGMA] = 1.0
-    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
-    normalize_into(q_hat)
+    close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_dp, q_om_post)
     for i in range(3):
         omega_hat[i] = x[3 + i]
     usquesd_diagnostics(x, p, s, diag)
