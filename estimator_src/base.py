@@ -199,17 +199,12 @@ def update_due(st, count):
 class EstimatorCore:
     """Base class of the estimator cores.
 
-    Subclasses implement :meth:`on_update` (an ADCS update arrived, and ``reset`` is true),
-    :meth:`on_first` (the first step: initialise) and :meth:`advance` (correct at ``t``, then
-    propagate to ``t + h``). All vectors are float64 arrays; the inputs are in the frames of
-    the ICD (gyro and magnetometer in the LCT frame, ``b_ref`` inertial, the rest body).
+    A core keeps its state in a float64 buffer and implements :meth:`step`, one compiled call (its
+    only entry point) that takes an ADCS update (:func:`update_taken`), corrects with the samples of
+    ``t`` and propagates to ``t + h``. All vectors are float64 arrays; the inputs are in the frames
+    of the interface (gyro and magnetometer in the LCT frame, ``b_ref`` inertial, the rest body).
 
     Attributes ``q_hat`` (scalar-last q_BN) and ``omega_hat`` (rad/s, body) hold the estimate.
-
-    The project's cores keep their state in a float64 buffer and override :meth:`step` with one
-    compiled call that does all of the above (same semantics); :meth:`fmu_kernel` then gives the FMU
-    adapter a compiled step on its value array. This class's Python :meth:`step` is the reference
-    they follow, and serves cores written in plain Python.
     """
 
     max_step = MAX_STEP
@@ -224,18 +219,9 @@ class EstimatorCore:
         self.last_count: int | None = None
         self.n_updates = 0
 
-    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
+    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):  # pragma: no cover
         """Advance the estimate from ``t`` to ``t + h`` (see the module docstring)."""
-        count = int(adcs_count)
-        if self.last_count is None:
-            self.last_count = count
-            self.on_first(q_adcs, omega_adcs, count > 0)
-        elif count != self.last_count:
-            self.last_count = count
-            self.n_updates += 1
-            if self.reset:
-                self.on_update(q_adcs, omega_adcs)
-        self.advance(h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B)
+        raise NotImplementedError
 
     def fmu_kernel(self):
         """``(kernel, state)`` of a compiled FMU step (see ``fmu_layout``; ``state``: the state buffer and
@@ -257,17 +243,6 @@ class EstimatorCore:
             return (f"a sensor sample beyond its physical range (gyro +-{GYRO_GATE:.3g} rad/s, magnetometer"
                     f" +-{MAGN_GATE:.3g} T per axis) was rejected")
         return None
-
-    def on_first(self, q_adcs, omega_adcs, have_update: bool):
-        """First step: with ``reset`` and an ADCS update available, start from it; else from q0."""
-        if self.reset and have_update:
-            self.on_update(q_adcs, omega_adcs)
-
-    def on_update(self, q_adcs, omega_adcs):  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        """Default: hold the estimate (discretization)."""
 
 
 class SimpleState:

@@ -8,8 +8,6 @@ every other estimator is compared against (paper Eq. 27).
 
 from __future__ import annotations
 
-import numpy as np
-
 from estimator_src.base import (
     FMU_BAD_INPUT,
     L_QADCS,
@@ -59,10 +57,6 @@ def discretization_fmu_step(r, state, lay, count, h, tol):
 
 class Discretization(SimpleState, EstimatorCore):
     """Zero-order hold of the ADCS telemetry. With ``reset=False`` it holds ``q0`` forever."""
-
-    def on_update(self, q_adcs, omega_adcs):
-        self.q_hat = np.asarray(q_adcs, dtype=float)
-        self.omega_hat = np.asarray(omega_adcs, dtype=float)
 
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step``: :func:`discretization_step`, called only when there is something to

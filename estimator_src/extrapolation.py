@@ -48,7 +48,7 @@ from estimator_src.base import (
     fmu_write_outputs,
     update_due,
 )
-from lct_common.attitude import quat_from_rotvec, quat_mult, quat_mult_t, quat_normalize, rotvec_quat_t
+from lct_common.attitude import quat_mult_t, rotvec_quat_t
 from lct_common.jit import njit
 
 LINEAR, GEODESIC = 0, 1
@@ -77,14 +77,6 @@ def rotvec_of_t(d0, d1, d2, d3):
         return 2.0 * d0, 2.0 * d1, 2.0 * d2
     k = 2.0 * math.atan2(nv, d3) / nv
     return k * d0, k * d1, k * d2
-
-
-@njit
-def extrapolate(method, s, q_k, q_km1, phi):
-    """``q_hat`` at ``s = (t - t_k) / (t_k - t_{k-1})`` (module docstring), in one compiled call."""
-    if method == LINEAR:
-        return quat_normalize(q_k + s * (q_k - q_km1))
-    return quat_mult(quat_from_rotvec(s * phi), q_k)
 
 
 @njit
@@ -117,15 +109,10 @@ def extrapolation_on_update(st, q_adcs, omega_adcs):
 @njit
 def extrapolation_step(st, h, q_adcs, omega_adcs, count):
     """``EstimatorCore.step`` compiled on the state buffer: take an ADCS update, then extrapolate to
-    ``t + h`` (:func:`extrapolation_advance`)."""
+    ``t + h``."""
     if update_due(st, count):
         extrapolation_on_update(st, q_adcs, omega_adcs)
-    return extrapolation_advance(st, h)
-
-
-@njit
-def extrapolation_advance(st, h):
-    """``q_hat`` at ``t + h`` (:func:`extrapolate`, written without arrays); held until two updates."""
+    # q_hat at t + h (module docstring); held until two updates
     st[X_ELAPSED] += h
     interval = st[X_INTERVAL]
     if st[X_HAVE_KM1] == 0.0 or not interval > 0.0:
@@ -205,15 +192,9 @@ class Extrapolation(SimpleState, EstimatorCore):
     def n_updates_used(self) -> int:
         return int(self._st[X_N_USED])
 
-    def on_update(self, q_adcs, omega_adcs):
-        extrapolation_on_update(self._st, np.asarray(q_adcs, dtype=float), np.asarray(omega_adcs, dtype=float))
-
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`extrapolation_step`)."""
         extrapolation_step(self._st, h, q_adcs, omega_adcs, int(adcs_count))
-
-    def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        extrapolation_advance(self._st, h)
 
     def fmu_kernel(self):
         return extrapolation_fmu_step, self._full

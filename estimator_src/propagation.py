@@ -19,8 +19,6 @@ step's rate (the compiled step returns ``FMU_GATED`` so that the FMU logs a warn
 
 from __future__ import annotations
 
-import numpy as np
-
 from estimator_src.base import (
     FMU_BAD_INPUT,
     FMU_GATED,
@@ -39,26 +37,15 @@ from estimator_src.base import (
     in_range,
     update_due,
 )
-from lct_common.attitude import R_LCT_B, quat_propagate, quat_propagate_t
+from lct_common.attitude import quat_propagate_t
 from lct_common.jit import njit
-
-
-@njit
-def propagate_gyro(q, omega_gyro_L, h, omega_B):
-    """One step: ``omega_B = R_B<-LCT omega_gyro`` (written in place; Eq. 1, ``R_B<-LCT = R_LCT<-B``),
-    then the exact step of Eq. 6-7 for the held rate; returns ``q(t + h)``. One compiled call."""
-    for i in range(3):
-        acc = 0.0
-        for j in range(3):
-            acc += R_LCT_B[i, j] * omega_gyro_L[j]
-        omega_B[i] = acc
-    return quat_propagate(q, omega_B, h)
 
 
 @njit
 def propagation_step(st, h, omega_gyro_L, q_adcs, count):
     """``EstimatorCore.step`` compiled on the state buffer (``estimator_src.base.SimpleState``): take
-    an ADCS update, then the step of :func:`propagate_gyro` (``R_B<-LCT = diag(-1, -1, 1)``, Eq. 1),
+    an ADCS update, then the exact step of Eq. 6-7 for the held rate ``omega_B = R_B<-LCT omega_gyro``
+    (``R_B<-LCT = diag(-1, -1, 1)``, Eq. 1),
     with no array allocation."""
     if update_due(st, count):
         for i in range(4):
@@ -95,15 +82,9 @@ def propagation_fmu_step(r, state, lay, count, h, tol):
 class Propagation(SimpleState, EstimatorCore):
     """Gyro propagation of the last ADCS attitude (see the module docstring)."""
 
-    def on_update(self, q_adcs, omega_adcs):
-        self.q_hat = np.asarray(q_adcs, dtype=float)
-
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`propagation_step`)."""
         propagation_step(self._st, h, omega_gyro_L, q_adcs, int(adcs_count))
-
-    def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        self.q_hat = propagate_gyro(self.q_hat.copy(), np.asarray(omega_gyro_L, dtype=float), h, self.omega_hat)
 
     def fmu_kernel(self):
         return propagation_fmu_step, self._full

@@ -86,7 +86,6 @@ from estimator_src.unscented import (
     R_DIAG,
     R_FLAGS,
     R_QHAT,
-    R_S,
     R_WHAT,
     S_DP_NORM,
     S_HAVE_SIGMA,
@@ -119,11 +118,15 @@ F_RESET = 0
 
 
 @njit
-def usque_advance(st, h, omega_L, b_magn_L, b_N):
+def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
     """One USQUE step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
-    slots), from the samples as the LCT delivers them. Afterwards ``q_hat``, ``omega_hat`` (body) and
-    ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing.
-    Returns ``FMU_GATED`` when a sample was rejected, else 0."""
+    slots), from the samples as the LCT delivers them: the ADCS-update detection and reset
+    (``estimator_src.base.update_taken``), then the filter. Afterwards ``q_hat``, ``omega_hat`` (body)
+    and ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing.
+    Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged, else ``FMU_GATED`` when a
+    sample was rejected, else 0."""
+    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
+        usque_on_update(st, q_adcs)
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
         kernel_views(st))
     sigma_v, sigma_u = par[P_SIGMA_V], par[P_SIGMA_U]
@@ -176,7 +179,7 @@ def usque_advance(st, h, omega_L, b_magn_L, b_N):
     omega_hat[1] = -(g1 - x[4])
     omega_hat[2] = g2 - x[5]
     usque_diagnostics(x, p, s, diag)
-    return status
+    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else status
 
 
 @njit
@@ -197,18 +200,6 @@ def usque_on_update(st, q_adcs):
         kernel_views(st))
     reset_attitude(q_ref, q_hat, x, p, q_adcs, par[P_SR2])
     s[S_HAVE_SIGMA] = 0.0
-
-
-@njit
-def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
-    """``EstimatorCore.step`` compiled: the ADCS-update detection and reset (estimator_src.base), then
-    :func:`usque_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged, else
-    ``FMU_GATED`` when a sample was rejected, else 0."""
-    s = st[R_S]
-    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
-        usque_on_update(st, q_adcs)
-    gated = usque_advance(st, h, omega_L, b_magn_L, b_N)
-    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else gated
 
 
 @njit
@@ -257,18 +248,10 @@ class Usque(FilterState, EstimatorCore):
         self.P = np.diag([t.sigma_dp0**2] * 3 + [t.sigma_beta0**2] * 3)  # Eq. 17
         usque_diagnostics(self.x, self.P, self.s, self.diag)
 
-    def on_update(self, q_adcs, omega_adcs):
-        usque_on_update(self._st, np.asarray(q_adcs, dtype=float))
-
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`usque_step`)."""
         if usque_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, int(adcs_count)):
             self._log_repairs(log, "USQUE")
-
-    def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        usque_advance(self._st, h, np.asarray(omega_gyro_L, dtype=float), np.asarray(b_magn_L, dtype=float),
-                      np.asarray(b_ref_N, dtype=float))
-        self._log_repairs(log, "USQUE")
 
     def fmu_kernel(self):
         return usque_fmu_step, self._full

@@ -98,7 +98,6 @@ from estimator_src.unscented import (
     R_DIAG,
     R_FLAGS,
     R_QHAT,
-    R_S,
     R_WHAT,
     S_DP_NORM,
     S_HAVE_SIGMA,
@@ -165,12 +164,16 @@ def rk4_rate(w, inertia, m, h, w_mid, w_end):
 
 
 @njit
-def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
+def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B):
     """One USQUESD step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
     slots), from the samples as the LCT delivers them (rotated to body axes here, R_LCT<-B =
-    diag(-1, -1, 1) being its own inverse, Eq. 1). Afterwards ``q_hat``, ``omega_hat`` (the predicted
-    rate) and ``diag`` (:func:`usquesd_diagnostics`) of ``st`` hold the outputs at ``t + h``.
-    Allocates nothing."""
+    diag(-1, -1, 1) being its own inverse, Eq. 1): the ADCS-update detection and reset
+    (``estimator_src.base.update_taken``), then the filter. Afterwards ``q_hat``, ``omega_hat`` (the
+    predicted rate) and ``diag`` (:func:`usquesd_diagnostics`) of ``st`` hold the outputs at ``t + h``.
+    Allocates nothing. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged, else
+    ``FMU_GATED`` when a sample was rejected, else 0."""
+    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
+        usquesd_on_update(st, q_adcs, omega_adcs)
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
         kernel_views(st))
     inertia = flags[F_INERTIA:F_INERTIA + 3]
@@ -247,7 +250,7 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
     for i in range(3):
         omega_hat[i] = x[3 + i]
     usquesd_diagnostics(x, p, s, diag)
-    return status
+    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else status
 
 
 @njit
@@ -272,17 +275,6 @@ def usquesd_on_update(st, q_adcs, omega_adcs):
             for j in range(3):
                 p[3 + i, 3 + j] = sro2 if i == j else 0.0
     s[S_HAVE_SIGMA] = 0.0
-
-
-@njit
-def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B):
-    """``EstimatorCore.step`` compiled: the ADCS-update detection and reset (estimator_src.base), then
-    :func:`usquesd_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged."""
-    s = st[R_S]
-    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
-        usquesd_on_update(st, q_adcs, omega_adcs)
-    gated = usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B)
-    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else gated
 
 
 @njit
@@ -363,18 +355,10 @@ class Usquesd(FilterState, EstimatorCore):
     def hold_rate(self, value):
         self._v["flags"][F_HOLD_RATE] = 1.0 if value else 0.0
 
-    def on_update(self, q_adcs, omega_adcs):
-        usquesd_on_update(self._st, np.asarray(q_adcs, dtype=float), np.asarray(omega_adcs, dtype=float))
-
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`usquesd_step`)."""
         if usquesd_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, int(adcs_count), torque_B):
             self._log_repairs(log, "USQUESD")
-
-    def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        usquesd_advance(self._st, h, np.asarray(omega_gyro_L, dtype=float), np.asarray(b_magn_L, dtype=float),
-                        np.asarray(b_ref_N, dtype=float), np.asarray(torque_B, dtype=float))
-        self._log_repairs(log, "USQUESD")
 
     def fmu_kernel(self):
         return usquesd_fmu_step, self._full

@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from estimator_src.synthetic import angle_errors, piecewise_rate_truth, rigid_body_truth, run_core, sensors
 from estimator_src.tuning import CONSISTENT, DYNAMIC, GYRO_SIGMA_SAMPLE, INERTIA_DEFAULT, MAGN_SIGMA, NOMINAL, PAPER
-from estimator_src.usquesd import Usquesd, euler_rate_dot, rk4_rate
+from estimator_src.usquesd import Usquesd, euler_rate_dot, rk4_rate, usquesd_on_update
 
 DT = 0.005
 INERTIA = np.array(INERTIA_DEFAULT)
@@ -97,7 +97,7 @@ def test_reset_keeps_rate_or_takes_omega_adcs():
         core.P[:] = np.eye(6) * 1e-4 + 1e-6
         core.x[3:] = [0.1, 0.2, 0.3]
         rate_block = core.P[3:, 3:].copy()
-        core.on_update(q, np.array([0.01, 0.02, 0.03]))
+        usquesd_on_update(core._st, q, np.array([0.01, 0.02, 0.03]))  # the reset usquesd_step takes
         np.testing.assert_array_equal(core.q_hat, q)
         np.testing.assert_array_equal(core.P[:3, :3], np.eye(3) * 1e-6)
         np.testing.assert_array_equal(core.P[:3, 3:], 0.0)
