@@ -9,20 +9,12 @@ every other estimator is compared against (paper Eq. 27).
 from __future__ import annotations
 
 from estimator_src.base import (
-    FMU_BAD_INPUT,
-    L_QADCS,
-    L_WADCS,
     S_LAST_COUNT,
     S_STARTED,
     SQ_HAT,
     SW_HAT,
     EstimatorCore,
     SimpleState,
-    fmu_inputs_ok,
-    fmu_save,
-    fmu_split,
-    fmu_undo,
-    fmu_write_outputs,
     update_due,
 )
 from lct_common.jit import njit
@@ -39,22 +31,6 @@ def discretization_step(st, q_adcs, omega_adcs, count):
     return 0
 
 
-@njit
-def discretization_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
-    state and its backup, ``fmu_split``)."""
-    if not fmu_inputs_ok(r, lay, h, tol):
-        return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
-    fmu_save(st, bk)
-    qa, wa = lay[L_QADCS], lay[L_WADCS]
-    discretization_step(st, r[qa:qa + 4], r[wa:wa + 3], count)
-    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
-    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
-        return 0
-    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
-
-
 class Discretization(SimpleState, EstimatorCore):
     """Zero-order hold of the ADCS telemetry. With ``reset=False`` it holds ``q0`` forever."""
 
@@ -64,6 +40,3 @@ class Discretization(SimpleState, EstimatorCore):
         st = self._st
         if st[S_STARTED] == 0.0 or adcs_count != st[S_LAST_COUNT]:
             discretization_step(st, q_adcs, omega_adcs, int(adcs_count))
-
-    def fmu_kernel(self):
-        return discretization_fmu_step, self._full

@@ -33,19 +33,11 @@ import math
 import numpy as np
 
 from estimator_src.base import (
-    FMU_BAD_INPUT,
-    L_QADCS,
-    L_WADCS,
     SIMPLE_SIZE,
     SQ_HAT,
     SW_HAT,
     EstimatorCore,
     SimpleState,
-    fmu_inputs_ok,
-    fmu_save,
-    fmu_split,
-    fmu_undo,
-    fmu_write_outputs,
     update_due,
 )
 from lct_common.attitude import quat_mult_t, rotvec_quat_t
@@ -134,22 +126,6 @@ def extrapolation_step(st, h, q_adcs, omega_adcs, count):
     return 0
 
 
-@njit
-def extrapolation_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
-    state and its backup, ``fmu_split``)."""
-    if not fmu_inputs_ok(r, lay, h, tol):
-        return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
-    fmu_save(st, bk)
-    qa, wa = lay[L_QADCS], lay[L_WADCS]
-    extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count)
-    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
-    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
-        return 0
-    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
-
-
 class Extrapolation(SimpleState, EstimatorCore):
     """Extrapolation from the two most recent ADCS updates (see the module docstring). The state
     lives in a buffer (``estimator_src.base.SimpleState`` and the ``X_*`` slots); a step is one
@@ -195,7 +171,3 @@ class Extrapolation(SimpleState, EstimatorCore):
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`extrapolation_step`)."""
         extrapolation_step(self._st, h, q_adcs, omega_adcs, int(adcs_count))
-
-    def fmu_kernel(self):
-        return extrapolation_fmu_step, self._full
-

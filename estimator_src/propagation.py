@@ -20,20 +20,12 @@ step's rate (the compiled step returns ``FMU_GATED`` so that the FMU logs a warn
 from __future__ import annotations
 
 from estimator_src.base import (
-    FMU_BAD_INPUT,
     FMU_GATED,
     GYRO_GATE,
-    L_GYRO,
-    L_QADCS,
     SQ_HAT,
     SW_HAT,
     EstimatorCore,
     SimpleState,
-    fmu_inputs_ok,
-    fmu_save,
-    fmu_split,
-    fmu_undo,
-    fmu_write_outputs,
     in_range,
     update_due,
 )
@@ -63,28 +55,9 @@ def propagation_step(st, h, omega_gyro_L, q_adcs, count):
     return status
 
 
-@njit
-def propagation_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
-    state and its backup, ``fmu_split``)."""
-    if not fmu_inputs_ok(r, lay, h, tol):
-        return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
-    fmu_save(st, bk)
-    g, qa = lay[L_GYRO], lay[L_QADCS]
-    status = propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count)
-    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
-    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
-        return status
-    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
-
-
 class Propagation(SimpleState, EstimatorCore):
     """Gyro propagation of the last ADCS attitude (see the module docstring)."""
 
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`propagation_step`)."""
         propagation_step(self._st, h, omega_gyro_L, q_adcs, int(adcs_count))
-
-    def fmu_kernel(self):
-        return propagation_fmu_step, self._full

@@ -9,11 +9,11 @@ arguments makes a step.
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
 
-from estimator_src.base import FMU_NONFINITE, L_NDIAG, fmu_first_nonfinite, fmu_write_outputs
 from lct_common.attitude import (
     dp_mult_into,
     dp_to_dq_t,
@@ -115,21 +115,6 @@ def filter_ok(st):
         for j in range(ST_COLS):
             chk += st[i, j] * 0.0
     return chk == 0.0
-
-
-@njit
-def filter_undo(r, st, bk, lay):
-    """The refusal of a filter's FMU step whose outputs (``estimator_src.base.fmu_write_outputs``) or state
-    (:func:`filter_ok`) were not all finite: the :data:`SAVED_ROWS` back from ``bk``, the outputs as they
-    were, and ``FMU_NONFINITE - k`` (``k``: the first non-finite output slot, or the number of outputs for
-    the filter state). Kept out of the usual path (see ``estimator_src.base.fmu_undo``)."""
-    q_hat, omega_hat, diag = st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG]
-    k = fmu_first_nonfinite(lay, q_hat, omega_hat, diag)
-    if k < 0:
-        k = 7 + lay[L_NDIAG]
-    filter_restore(st, bk)
-    fmu_write_outputs(r, lay, q_hat, omega_hat, diag)
-    return FMU_NONFINITE - k
 
 
 @njit
@@ -367,11 +352,11 @@ class FilterState:
     _F_RESET = 0
     _N_DIAG = 6
 
-    def undo_fmu_step(self):
+    def restore_backup(self):
         filter_restore(self._st, self._full[ST_ROWS:])
 
     def _init_state(self):
-        # the state and, below it, the backup an FMU step keeps of it (estimator_src.base.fmu_split)
+        # the state and, below it, the room for a backup of it
         self._full = np.zeros((2 * ST_ROWS, ST_COLS))
         self._st = self._full[:ST_ROWS]
         self._v = state_views(self._st)
@@ -433,6 +418,10 @@ class FilterState:
     @property
     def dp_norm(self) -> float:
         return float(self._v["s"][S_DP_NORM])
+
+    def log_repairs(self):
+        """:meth:`_log_repairs` on the module logger of the filter (``_NAME``)."""
+        self._log_repairs(logging.getLogger(type(self).__module__), self._NAME)
 
     def _log_repairs(self, log, what):
         """Log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding."""

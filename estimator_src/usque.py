@@ -63,19 +63,11 @@ import math
 import numpy as np
 
 from estimator_src.base import (
-    FMU_BAD_INPUT,
     FMU_GATED,
     FMU_REPAIRED,
     GYRO_GATE,
-    L_BREF,
-    L_GYRO,
-    L_MAGN,
-    L_QADCS,
     MAGN_GATE,
     EstimatorCore,
-    fmu_inputs_ok,
-    fmu_split,
-    fmu_write_outputs,
     in_range,
     update_taken,
 )
@@ -83,10 +75,7 @@ from estimator_src.tuning import CONSISTENT, DYNAMIC, UsqueTuning, usque_tuning
 from estimator_src.unscented import (
     N_SIGMA,
     R_CNT,
-    R_DIAG,
     R_FLAGS,
-    R_QHAT,
-    R_WHAT,
     S_DP_NORM,
     S_HAVE_SIGMA,
     S_LOG_AT,
@@ -97,9 +86,6 @@ from estimator_src.unscented import (
     add_process_noise,
     close_prediction,
     draw_sigma,
-    filter_ok,
-    filter_save,
-    filter_undo,
     fold_attitude_error,
     kernel_views,
     measurement_update_ws,
@@ -202,22 +188,6 @@ def usque_on_update(st, q_adcs):
     s[S_HAVE_SIGMA] = 0.0
 
 
-@njit
-def usque_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the FMU's value array ``r`` (``estimator_src.base.fmu_layout``): check the
-    inputs (``FMU_BAD_INPUT``, nothing changed), save the state (``fmu_split``), :func:`usque_step`, outputs
-    into ``r`` if they and the filter state are finite (else the state back: ``FMU_NONFINITE - k``)."""
-    if not fmu_inputs_ok(r, lay, h, tol):
-        return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
-    filter_save(st, bk)
-    g, m, b, qa = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS]
-    status = usque_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], count)
-    if fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:6]) and filter_ok(st):
-        return status
-    return filter_undo(r, st, bk, lay)
-
-
 class Usque(FilterState, EstimatorCore):
     """USQUE estimator core (see the module docstring for the algorithm and the reset).
 
@@ -232,6 +202,7 @@ class Usque(FilterState, EstimatorCore):
     """
 
     _F_RESET = F_RESET
+    _NAME = "USQUE"
     _N_DIAG = 6
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), tuning: int = CONSISTENT,
@@ -252,15 +223,6 @@ class Usque(FilterState, EstimatorCore):
         """``EstimatorCore.step`` in one compiled call (:func:`usque_step`)."""
         if usque_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, int(adcs_count)):
             self._log_repairs(log, "USQUE")
-
-    def fmu_kernel(self):
-        return usque_fmu_step, self._full
-
-    def fmu_status(self, status):
-        if status == FMU_REPAIRED:
-            self._log_repairs(log, "USQUE")
-            return None
-        return super().fmu_status(status)
 
     # -- diagnostics (ICD) -------------------------------------------------------------------------
     @property

@@ -72,22 +72,12 @@ import math
 import numpy as np
 
 from estimator_src.base import (
-    FMU_BAD_INPUT,
     FMU_GATED,
     FMU_REPAIRED,
     GYRO_GATE,
-    L_BREF,
-    L_GYRO,
-    L_MAGN,
-    L_QADCS,
-    L_TORQUE,
-    L_WADCS,
     MAGN_GATE,
     TORQUE_GATE,
     EstimatorCore,
-    fmu_inputs_ok,
-    fmu_split,
-    fmu_write_outputs,
     in_range,
     update_taken,
 )
@@ -95,10 +85,7 @@ from estimator_src.tuning import CONSISTENT, DYNAMIC, INERTIA_DEFAULT, UsquesdTu
 from estimator_src.unscented import (
     N_SIGMA,
     R_CNT,
-    R_DIAG,
     R_FLAGS,
-    R_QHAT,
-    R_WHAT,
     S_DP_NORM,
     S_HAVE_SIGMA,
     S_LOG_AT,
@@ -109,9 +96,6 @@ from estimator_src.unscented import (
     add_process_noise,
     close_prediction,
     draw_sigma,
-    filter_ok,
-    filter_save,
-    filter_undo,
     fold_attitude_error,
     kernel_views,
     measurement_update_ws,
@@ -277,23 +261,6 @@ def usquesd_on_update(st, q_adcs, omega_adcs):
     s[S_HAVE_SIGMA] = 0.0
 
 
-@njit
-def usquesd_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the FMU's value array ``r`` (``estimator_src.base.fmu_layout``): check the
-    inputs (``FMU_BAD_INPUT``, nothing changed), save the state (``fmu_split``), :func:`usquesd_step`, outputs
-    into ``r`` if they and the filter state are finite (else the state back: ``FMU_NONFINITE - k``)."""
-    if not fmu_inputs_ok(r, lay, h, tol):
-        return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
-    filter_save(st, bk)
-    g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], lay[L_TORQUE]
-    status = usquesd_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
-                          r[tq:tq + 3])
-    if fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:3]) and filter_ok(st):
-        return status
-    return filter_undo(r, st, bk, lay)
-
-
 class Usquesd(FilterState, EstimatorCore):
     """USQUESD estimator core (see the module docstring).
 
@@ -309,6 +276,7 @@ class Usquesd(FilterState, EstimatorCore):
     """
 
     _F_RESET = F_RESET
+    _NAME = "USQUESD"
     _N_DIAG = 3
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), tuning: int = CONSISTENT,
@@ -359,15 +327,6 @@ class Usquesd(FilterState, EstimatorCore):
         """``EstimatorCore.step`` in one compiled call (:func:`usquesd_step`)."""
         if usquesd_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, int(adcs_count), torque_B):
             self._log_repairs(log, "USQUESD")
-
-    def fmu_kernel(self):
-        return usquesd_fmu_step, self._full
-
-    def fmu_status(self, status):
-        if status == FMU_REPAIRED:
-            self._log_repairs(log, "USQUESD")
-            return None
-        return super().fmu_status(status)
 
     @property
     def sigma_att(self) -> float:

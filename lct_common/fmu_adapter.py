@@ -41,19 +41,17 @@ above, which names the reason.
 
 from __future__ import annotations
 
-import copy
 import math
 import struct
 import traceback
 
 import numpy as np
-from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real
 
 from lct_common.jit import njit
-from lct_common.kernel_status import FMU_NONFINITE
-from lct_common.ranges import Choice, OrPreset, Quaternion, check, describe
+from lct_common.ranges import check, describe
 
 _CAPACITY = 512
 QUAT_NORM_TOL = 1e-6
@@ -421,157 +419,3 @@ class VectorSlave(Fmi2Slave):
                 setattr(self, name, values[0])
                 return
         super().set_integer(vrs, values)
-
-
-class EstimatorSlave(VectorSlave):
-    """The estimator interface of ``shared/ICD.md``: inputs from the plant, ``q_hat``/``omega_hat``.
-
-    A subclass sets ``description``, declares its own parameters in ``declare()`` and builds its
-    core in ``make_core()``; the core is an ``estimator_src.base.EstimatorCore``.
-    """
-
-    uses_torque = False
-    step_size = 0.005
-    """Default communication step (LCT rate, 200 Hz), written as the FMU's default experiment."""
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=800.0, step_size=self.step_size)
-        self.v_omega_gyro = self.add_real("omega_gyro", 3, "input", "gyro angular rate, rad/s, LCT frame")
-        self.v_b_magn = self.add_real("b_magn", 3, "input", "magnetometer field, T, LCT frame")
-        self.v_b_ref = self.add_real("b_ref", 3, "input", "reference geomagnetic field (IGRF), T, N frame")
-        self.v_q_adcs = self.add_real("q_adcs", 4, "input", "ADCS attitude q_BN, scalar-last, held at 1 Hz",
-                                      start=[0.0, 0.0, 0.0, 1.0])
-        self.v_omega_adcs = self.add_real("omega_adcs", 3, "input", "ADCS body rate, rad/s, B frame")
-        self.add_int("adcs_count", "input", "number of ADCS updates received; a change is an update")
-        if self.uses_torque:
-            self.v_torque = self.add_real("torque", 3, "input", "total torque M of Eq. 14, N.m, B frame")
-        else:
-            self.v_torque = None
-        self.declare_quaternion_input("q_adcs", self.v_q_adcs)
-        self.v_q_hat = self.add_real("q_hat", 4, "output", "estimated attitude q_BN, scalar-last",
-                                     start=[0.0, 0.0, 0.0, 1.0])
-        self.v_omega_hat = self.add_real("omega_hat", 3, "output", "estimated body rate, rad/s, B frame")
-        self.add_bool("reset", "parameter",
-                      "reset the attitude to q_adcs at each ADCS update (false: convergence study)", True)
-        self.v_q0 = self.add_real("q0", 4, "parameter", "initial attitude estimate q_BN when no ADCS update"
-                                  " is used (reset=false)", start=[0.0, 0.0, 0.0, 1.0], valid=Quaternion())
-        self.declare()
-        self.core = None
-
-    def declare(self):
-        """Declare the estimator's own parameters and diagnostic outputs."""
-
-    # -- the filters' shared declarations ---------------------------------------------------------
-    def declare_presets(self, overrides):
-        """``tuning`` and ``regime`` (Table 2 presets) and one Real parameter per ``(name, description,
-        valid range)`` of ``overrides``, whose negative start value means "take the preset"."""
-        self.add_int("tuning", "parameter", "tuning preset: 0 = paper Table 2 as printed, 1 = consistent with"
-                     " the simulated sensors", 1, valid=Choice((0, 1), "paper, consistent"))
-        self.add_int("regime", "parameter", "Table 2 initial values: 0 = dynamic, 1 = nominal", 0,
-                     valid=Choice((0, 1), "dynamic, nominal"))
-        self.v_over = {name: self.add_real(name, None, "parameter", desc + "; negative = from the preset", -1.0,
-                                           valid=OrPreset(rule))
-                       for name, desc, rule in overrides}
-
-    def preset_kwargs(self):
-        """The core's keyword arguments for the presets and the overrides declared above."""
-        over = {name: float(self._r[vr]) for name, vr in self.v_over.items()}
-        return {"tuning": self.tuning, "regime": self.regime, **over}
-
-    def declare_diagnostics(self, first, last):
-        """The outputs from slot ``first`` to slot ``last`` (inclusive) receive the core's ``diag`` array,
-        in one slice copy per step; the FMU declares them consecutively in ``diag``'s order."""
-        self._diag = slice(first, last + 1)
-
-    def make_core(self):  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def start(self):
-        self._fast = None
-        self.core = self.make_core()
-        # views into the value array, made once (it is never reallocated)
-        r = self._r
-        torque = r[self.v_torque] if self.v_torque is not None else _ZERO3
-        self._step_inputs = (r[self.v_omega_gyro], r[self.v_b_magn], r[self.v_b_ref], r[self.v_q_adcs],
-                             r[self.v_omega_adcs])
-        self._torque_in = torque
-        self._q_hat_out = r[self.v_q_hat]
-        self._omega_hat_out = r[self.v_omega_hat]
-        diag = getattr(self, "_diag", None)
-        self._diag_out = r[diag] if diag is not None else None
-        self._write_outputs()
-        fk = self.core.fmu_kernel() if type(self).check_inputs is VectorSlave.check_inputs else None
-        if fk is not None:
-            kernel, state = fk
-            plan = self._check_plan
-            runs, quats = (plan[0].tolist(), plan[1].tolist()) if plan is not None else ([], [])
-            idx = {"gyro": self.v_omega_gyro.start, "magn": self.v_b_magn.start, "bref": self.v_b_ref.start,
-                   "qadcs": self.v_q_adcs.start, "wadcs": self.v_omega_adcs.start,
-                   "torque": self.v_torque.start if self.v_torque is not None else -1,
-                   "qhat": self.v_q_hat.start, "what": self.v_omega_hat.start,
-                   "diag": diag.start if diag is not None else -1,
-                   "ndiag": diag.stop - diag.start if diag is not None else 0}
-            lay = self.core.fmu_layout(idx, runs, quats)
-            self._fast = (kernel, r, state, lay)
-
-    _fast = None
-    """``(kernel, value array, core state and room for its backup, layout)`` of the compiled FMU step, or
-    None."""
-
-    def do_step(self, current_time, step_size):
-        fast = self._fast
-        if fast is not None and self._started:
-            kernel, r, state, lay = fast
-            try:
-                status = kernel(r, state, lay, self.adcs_count, step_size, QUAT_NORM_TOL)
-            except Exception as exc:
-                # the kernel saved the state once the inputs had passed their check: put it back
-                self.core.undo_fmu_step()
-                return self._step_failed(exc, current_time)
-            if status == 0:
-                return True
-            if status > 0:
-                msg = self.core.fmu_status(status)
-                if msg is not None:
-                    self.log(f"[{self.instance_name}] {msg} at t = {current_time:.6f} s", Fmi2Status.warning)
-                return True
-            if status <= FMU_NONFINITE:
-                # the kernel restored the state and left the outputs as they were
-                what = self._output_label(FMU_NONFINITE - status)
-                self._error(f"the step would make {what} non-finite: step refused, nothing changed", current_time)
-                return False
-            # refused input (FMU_BAD_INPUT), nothing changed: the Python path below finds and names it
-        return VectorSlave.do_step(self, current_time, step_size)
-
-    def snapshot(self):
-        core = self.core
-        if core is None:
-            return None, None
-        st = getattr(core, "_st", None)
-        return self._r.copy(), (st.copy() if st is not None else copy.deepcopy(core))
-
-    def restore(self, snap):
-        r, core = snap
-        if r is None:
-            return
-        self._r[:] = r
-        if isinstance(core, np.ndarray):
-            self.core._st[...] = core
-        else:
-            self.core = core
-
-    def step(self, t, h):
-        g, m, b, qa, wa = self._step_inputs
-        self.core.step(h, g, m, b, qa, wa, self.adcs_count, self._torque_in)
-        self._write_outputs()
-
-    def _write_outputs(self):
-        core = self.core
-        self._q_hat_out[:] = core.q_hat
-        self._omega_hat_out[:] = core.omega_hat
-        if self._diag_out is not None:
-            self._diag_out[:] = core.diag
-
-
-_ZERO3 = np.zeros(3)

@@ -1,11 +1,12 @@
 """FMU adapter of the linear-extrapolation estimator (see EstimatorExtrapolation.md)."""
 
 from estimator_src.extrapolation import Extrapolation
-from lct_common.fmu_adapter import EstimatorSlave
+from lct_common.estimator_fmu import EstimatorSlave, extrapolation_fmu_step
 from lct_common.ranges import Choice
 
 
 class EstimatorExtrapolation(EstimatorSlave):
+    fmu_step = staticmethod(extrapolation_fmu_step)
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.description = "Attitude extrapolated from the two most recent ADCS updates (linear extrapolation)"

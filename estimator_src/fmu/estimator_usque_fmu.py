@@ -1,7 +1,7 @@
 """FMU adapter of the USQUE filter (see EstimatorUsque.md)."""
 
 from estimator_src.usque import Usque
-from lct_common.fmu_adapter import EstimatorSlave
+from lct_common.estimator_fmu import EstimatorSlave, usque_fmu_step
 from lct_common.ranges import non_negative, positive
 
 # name, description, valid range of a value that is not negative (negative: the preset's value)
@@ -17,6 +17,7 @@ _OVERRIDES = (
 
 
 class EstimatorUsque(EstimatorSlave):
+    fmu_step = staticmethod(usque_fmu_step)
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.description = "USQUE unscented filter (Crassidis & Markley 2003): attitude error and gyro bias"

@@ -2,7 +2,7 @@
 
 from estimator_src.tuning import INERTIA_DEFAULT
 from estimator_src.usquesd import Usquesd
-from lct_common.fmu_adapter import EstimatorSlave
+from lct_common.estimator_fmu import EstimatorSlave, usquesd_fmu_step
 from lct_common.ranges import Interval, non_negative, positive
 
 # name, description, valid range of a value that is not negative (negative: the preset's value)
@@ -23,6 +23,7 @@ INERTIA_RANGE = Interval(1e-4, 1e3)
 
 
 class EstimatorUsquesd(EstimatorSlave):
+    fmu_step = staticmethod(usquesd_fmu_step)
     uses_torque = True
 
     def __init__(self, **kwargs):

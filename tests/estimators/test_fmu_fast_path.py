@@ -1,4 +1,4 @@
-"""The estimator FMUs' compiled do_step (lct_common.fmu_adapter.EstimatorSlave fast path) against the
+"""The estimator FMUs' compiled do_step (lct_common.estimator_fmu.EstimatorSlave fast path) against the
 Python path it replaces, with the slave classes instantiated in this process (as pythonfmu does).
 
 The expected values are the Python path's: the core stepped through ``EstimatorCore.step`` and the
@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from estimator_src.base import fmu_split
 from estimator_src.unscented import R_L, R_X, filter_save
+from lct_common.estimator_fmu import fmu_split
 from lct_common.fmu_adapter import VectorSlave
 
 DT = 0.005
