@@ -29,7 +29,7 @@ simulated sensors' noise and 1 Hz ADCS updates):
   ``doStep`` of an FMU loaded in a fresh process (numba cache as earlier runs left it).
   The two filters share kernels (``unscented.py``, ``lct_common``): the second compiles less.
 
-Targets (issue 4): USQUE core step <= 50 us and <= 1/5 of filterpy's step; USQUESD <= 3 x USQUE.
+Targets (accuracy study): USQUE core step <= 50 us and <= 1/5 of filterpy's step; USQUESD <= 3 x USQUE.
 Targets (speed): USQUE core <= 8 us, USQUESD core <= 12 us, Python side of an estimator FMU step
 (set + do_step + get, without the core) <= 3 us. Each figure is the best of a few repeats; on a
 shared machine they still vary by tens of per cent from run to run.

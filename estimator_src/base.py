@@ -1,11 +1,11 @@
 """What every LCT estimator core shares: the ADCS-update detection and the reset policy.
 
 The LCT receives ``q_adcs``/``omega_adcs`` from the ADCS at 1 Hz together with a counter
-``adcs_count`` (ICD). A change of the counter is an ADCS update. With ``reset=True`` (the
+``adcs_count`` (the estimator interface). A change of the counter is an ADCS update. With ``reset=True`` (the
 paper's set-up) the estimator then replaces its attitude by ``q_adcs``; with ``reset=False``
 (the paper's convergence study, Table 3) it never does, and starts from its own ``q0``.
 
-Step semantics (``shared/ICD.md``, issue 4): ``step(h, ...)`` is called at a communication
+Step semantics: ``step(h, ...)`` is called at a communication
 point ``t`` with the inputs sampled at ``t``. The estimator first handles an update and
 corrects with the measurements of ``t``, then propagates to ``t + h``; afterwards
 ``q_hat``/``omega_hat`` are the estimate at ``t + h``.

@@ -1,7 +1,7 @@
 """Synthetic truth and sensor samples for testing and benchmarking the estimator cores.
 
 Deliberately independent of the estimators' code paths: attitude maths here goes through
-``scipy.spatial.transform.Rotation`` (with the ICD's ``A(q) = Rotation.from_quat(q).as_matrix().T``)
+``scipy.spatial.transform.Rotation`` (with the interface's ``A(q) = Rotation.from_quat(q).as_matrix().T``)
 and the kinematics of paper Eq. 2 written out, never through ``lct_common.attitude``.
 
 Two kinds of truth, sampled at the LCT interval ``dt``:
@@ -123,7 +123,7 @@ def rigid_body_truth(duration, dt, omega0_B, q0=(0.0, 0.0, 0.0, 1.0), inertia=IN
 
 @dataclass
 class Samples:
-    """Estimator inputs per sample ``k`` (ICD frames and units)."""
+    """Estimator inputs per sample ``k`` (the interface's frames and units)."""
 
     omega_gyro_L: np.ndarray
     b_magn_L: np.ndarray

@@ -16,14 +16,14 @@ Reading of Table 2 (paper, "Convergence Study for the Kalman Filters")
   values of Eq. 18. ``sigma_u = BRW / sqrt(3 t_bias)`` with BRW = 0.01 deg/h = 4.848e-8 rad/s and
   t_bias = 3600 s reproduces it. ``sigma_v`` is 0.1 deg/sqrt(h) = 2.909e-5 rad/s^(1/2) divided by
   sqrt(200), not ``ARW sqrt(B)`` (which would give 4.11e-4 with ARW in deg/sqrt(h)); the printed
-  number is used (``shared/NOTES.md``, "Gyro and filter noise figures").
+  number is used (the data sheets' noise figures).
 - USQUESD ``sigma_gyro = 0.01 deg/s/sqrt(Hz)`` is the data-sheet *density*; "as printed" uses the
   number as a per-sample standard deviation, 0.01 deg/s = 1.745e-4 rad/s.
 - ``sigma_Q,omega = 0.05 deg/s`` and ``sigma_Q,dp = 1e-9 rad`` are per-step standard deviations
   (Eq. 22 is a discrete covariance: it is added per filter step).
 - ``sigma_magn = 0.2 uT`` for both filters (Eq. 20, 23).
 
-The ``consistent`` tuning (the sensors the plant simulates, ``shared/NOTES.md``)
+The ``consistent`` tuning (the sensors the plant simulates)
 -----------------------------------------------------------------------------------
 - Gyro IAM-20380, rate-noise density N_g = 0.01 deg/s/sqrt(Hz) = 1.7453e-4 rad/s/sqrt(Hz), white
   noise drawn per 200 Hz sample with band B = 200 Hz (as the paper's Simulink block): per-sample
@@ -37,10 +37,10 @@ The ``consistent`` tuning (the sensors the plant simulates, ``shared/NOTES.md``)
   quantisation to the 26 nT sensitivity step of Table 1, whose uniform error adds
   26/sqrt(12) = 7.5 nT: ``sigma_magn = sqrt(20^2 + 26^2/12) nT = 21.4 nT``. (The data sheet's
   15 nT RMS at cycle count 200 and 13 nT resolution would give 15.5 nT.)
-- USQUESD rate process noise: the plant hands the filter the total torque (ICD), so the model
+- USQUESD rate process noise: the plant hands the filter the total torque (its ``torque`` output), so the model
   error of Eq. 14 is what the torque held over one 5 ms step and the unmodelled remainder leave.
   Taking an unmodelled torque of ``sigma_M = 1e-6 N m`` (ten times the largest environmental
-  torque of this 6U, ``shared/NOTES.md``) on the smallest inertia 0.0333 kg m^2 over dt = 5 ms:
+  torque of this 6U) on the smallest inertia 0.0333 kg m^2 over dt = 5 ms:
   ``sigma_Q,omega = sigma_M dt / I_z = 1.5e-7 rad/s`` per step.
 - ``sigma_Q,dp``: the attitude kinematics is exact given the rate, so the paper's 1e-9 rad floor
   (per step) is kept.

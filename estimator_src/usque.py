@@ -6,13 +6,13 @@ State and frames
 ``x = [dp; beta]`` (stored in this order; Eq. 10 writes ``[beta; dp]``, same values): ``dp`` the
 local attitude error as generalised Rodrigues parameters (Eq. 8-9, a = 1, f = 4) relative to a
 reference attitude ``q_ref`` (body axes), ``beta`` the gyro bias in the **LCT** frame (rad/s, as
-the ICD's ``bias_hat``). Gyro model Eq. 11: ``omega_gyro = R_LCT<-B omega_B + beta + eta_v``,
+the FMU's ``bias_hat``). Gyro model Eq. 11: ``omega_gyro = R_LCT<-B omega_B + beta + eta_v``,
 ``beta_dot = eta_u``; the filter propagates with ``omega_B = R_LCT<-B (omega_gyro - beta)``.
 Measurement Eq. 12: ``y = A(q) b_ref + v``, with ``y = R_LCT<-B b_magn`` (body), ``R = sigma_magn^2 I``
 (T^2; Eq. 20).
 
-One step from ``t`` to ``t + h`` (inputs sampled at ``t``; ``shared/NOTES.md``, USQUE step by step)
------------------------------------------------------------------------------------------------
+One step from ``t`` to ``t + h`` (inputs sampled at ``t``)
+-------------------------------------------------
 1. Measurement update at ``t`` with the sigma points propagated in the previous step (no redraw);
    after a reset or at the first step, sigma points are drawn from ``(x, P)`` instead:
    ``y_i = A(q_i) b_ref``, ``y_bar = sum W_i y_i``, ``Pyy = sum W_i (y_i - y_bar)(.)^T + R``,
@@ -36,8 +36,7 @@ Reset at an ADCS update (``reset=True``)
 (the update's own uncertainty) and the attitude-bias cross terms are zeroed; the bias and its
 covariance are kept. Keeping the old attitude block would make the filter believe it is still
 uncertain by its old amount (about the field direction, which the magnetometer cannot see) and
-let magnetometer noise move an attitude that is in fact known: worse than plain propagation
-(``shared/NOTES.md``). The bias is what the filter has learnt across updates; the ADCS does not
+let magnetometer noise move an attitude that is in fact known: worse than plain propagation. The bias is what the filter has learnt across updates; the ADCS does not
 know it.
 
 Robustness: ``P`` is symmetrised after every update; if a Cholesky factorisation fails, ``P`` is
@@ -171,7 +170,7 @@ def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
 @njit
 def usque_diagnostics(x, p, s, diag):
     """``diag = [bias_hat (3, LCT), sigma_att, sigma_bias, dp_norm]`` from the filter state (the
-    ICD's diagnostic outputs, in the order the FMU declares them)."""
+    FMU's diagnostic outputs, in the order the FMU declares them)."""
     for i in range(3):
         diag[i] = x[3 + i]
     diag[3] = math.sqrt(max(p[0, 0] + p[1, 1] + p[2, 2], 0.0))
@@ -224,7 +223,7 @@ class Usque(FilterState, EstimatorCore):
         if usque_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, int(adcs_count)):
             self._log_repairs(log, "USQUE")
 
-    # -- diagnostics (ICD) -------------------------------------------------------------------------
+    # -- diagnostics ------------------------------------------------------------------------------
     @property
     def bias_hat(self) -> np.ndarray:
         """Estimated gyro bias, rad/s, LCT frame (a copy)."""

@@ -2,7 +2,7 @@
 21-23), built from the USQUE machinery of Crassidis & Markley (2003) with the state of the SDUKF
 of VanDyke, Schwartz & Hall (2004): attitude error and angular velocity.
 
-No public implementation exists (``shared/NOTES.md``); this one follows the paper's equations
+No public implementation exists; this one follows the paper's equations
 with the same unscented steps as :mod:`estimator_src.usque`.
 
 State and models
@@ -239,7 +239,7 @@ def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, 
 
 @njit
 def usquesd_diagnostics(x, p, s, diag):
-    """``diag = [sigma_att, sigma_omega, dp_norm]`` from the filter state (the ICD's diagnostic
+    """``diag = [sigma_att, sigma_omega, dp_norm]`` from the filter state (the FMU's diagnostic
     outputs, in the order the FMU declares them)."""
     diag[0] = math.sqrt(max(p[0, 0] + p[1, 1] + p[2, 2], 0.0))
     diag[1] = math.sqrt(max(p[3, 3] + p[4, 4] + p[5, 5], 0.0))

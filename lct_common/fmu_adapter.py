@@ -16,7 +16,7 @@ What the base class does for every FMU:
   ``fmi2GetReal``/``fmi2SetReal`` is one numpy gather or scatter, and the core reads its
   inputs as array views with no per-variable Python call;
 - outputs are declared ``initial="exact"`` so that the model description validates
-  (``shared/NOTES.md``);
+  (without it, ``fmpy validate`` finds the model structure's initial unknowns incomplete);
 - before each step the Real inputs are checked for NaN/inf, ``q_adcs`` (if declared) for a
   unit norm, and the step size for being positive and at most the core's ``max_step``; after it
   the Real outputs for being finite. A failure, or any exception inside the core, refuses the
@@ -33,10 +33,9 @@ What the base class does for every FMU:
 - batched ``fmi2SetReal``/``fmi2GetReal`` of increasing references (what the master sends) are one
   ``struct.pack_into`` into / one ``tolist`` or ``struct.unpack_from`` of the value array.
 
-:class:`EstimatorSlave` adds a fast path: when the core offers a compiled FMU step
-(``estimator_src.base``), ``do_step`` is one compiled call that checks the inputs, steps the core
-and writes the outputs into the value array; only a refused step goes through the Python path
-above, which names the reason.
+The estimators' subclass, ``lct_common.estimator_fmu.EstimatorSlave``, adds a fast path: ``do_step``
+is one compiled call that checks the inputs (:func:`inputs_ok`), steps the core and writes the outputs
+into the value array; only a refused step goes through the Python path above, which names the reason.
 """
 
 from __future__ import annotations

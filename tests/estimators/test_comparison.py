@@ -1,4 +1,4 @@
-"""The acceptance studies of issue 4 on the cores (no FMI): filter consistency (NEES Monte Carlo)
+"""The acceptance studies of the estimators on the cores (no FMI): filter consistency (NEES Monte Carlo)
 and the 60 s RMSE comparison of the five estimators with 1 Hz resets to the truth.
 
 Run with ``pytest -s`` to see the figures.
