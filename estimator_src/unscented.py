@@ -43,7 +43,7 @@ W_SIGMA[0] = LAMBDA / (N + LAMBDA)
 _BLOCKS = (("q_ref", 1, 4), ("x", 1, N), ("p", N, N), ("chi", N_SIGMA, N), ("qs", N_SIGMA, 4), ("s", 1, 5),
            ("cnt", 1, 3), ("l", N, N), ("tmp", N, N), ("q_hat", 1, 4), ("omega_hat", 1, 3), ("zs", N_SIGMA, 6),
            ("wk", 20, 6), ("z", 1, 6), ("r_diag", 1, 6), ("v3", 1, 6), ("diag", 1, 6), ("par", 1, 6),
-           ("flags", 1, 6))
+           ("flags", 1, 6), ("inertia", 1, 3))
 ST_COLS = N
 BLOCK = {}
 _r = 0
@@ -53,7 +53,7 @@ for _name, _n, _m in _BLOCKS:
 ST_ROWS = _r
 """Shape of a filter's state buffer: (ST_ROWS, ST_COLS)."""
 (R_QREF, R_X, R_P, R_CHI, R_QS, R_S, R_CNT, R_L, R_TMP, R_QHAT, R_WHAT, R_ZS, R_WK, R_Z, R_RD, R_V3, R_DIAG, R_PAR,
- R_FLAGS) = (BLOCK[name][0] for name, _, _ in _BLOCKS)
+ R_FLAGS, R_INERTIA) = (BLOCK[name][0] for name, _, _ in _BLOCKS)
 # the scalar slots ``s``: have-sigma flag, dp_norm, repair and skipped-update counters, the repair count at
 # which the next warning is due; ``cnt``: the ADCS-update bookkeeping of estimator_src.base.EstimatorCore
 # (started flag, last adcs_count, number of updates)

@@ -36,8 +36,8 @@ Reset at an ADCS update (``reset=True``)
 (the update's own uncertainty) and the attitude-bias cross terms are zeroed; the bias and its
 covariance are kept. Keeping the old attitude block would make the filter believe it is still
 uncertain by its old amount (about the field direction, which the magnetometer cannot see) and
-let magnetometer noise move an attitude that is in fact known: worse than plain propagation. The bias is what the filter has learnt across updates; the ADCS does not
-know it.
+let magnetometer noise move an attitude that is in fact known: worse than plain propagation.
+The bias is what the filter has learnt across updates; the ADCS does not know it.
 
 Robustness: ``P`` is symmetrised after every update; if a Cholesky factorisation fails, ``P`` is
 replaced by its symmetric part with eigenvalues clipped at 1e-12 of the largest (see

@@ -86,6 +86,7 @@ from estimator_src.unscented import (
     N_SIGMA,
     R_CNT,
     R_FLAGS,
+    R_INERTIA,
     S_DP_NORM,
     S_HAVE_SIGMA,
     S_LOG_AT,
@@ -109,8 +110,8 @@ log = logging.getLogger(__name__)
 # slots of the parameters ``par`` in the state buffer
 P_SIGMA_Q_DP, P_SIGMA_Q_OMEGA, P_SIGMA_GYRO, P_SIGMA_MAGN, P_SR2, P_SRO2 = range(6)
 """sigma_Q_dp, sigma_Q_omega, sigma_gyro, sigma_magn, sigma_reset_att^2, sigma_reset_omega^2."""
-F_RESET, F_RESET_RATE, F_HOLD_RATE, F_INERTIA = 0, 1, 2, 3
-"""Slots of ``flags``: the reset, reset_rate and hold_rate flags, the inertia (3 values, kg m^2)."""
+F_RESET, F_RESET_RATE, F_HOLD_RATE = 0, 1, 2
+"""Slots of ``flags``: the reset, reset_rate and hold_rate flags (the inertia has its own row, ``inertia``)."""
 
 
 @njit
@@ -160,7 +161,7 @@ def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, 
         usquesd_on_update(st, q_adcs, omega_adcs)
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
         kernel_views(st))
-    inertia = flags[F_INERTIA:F_INERTIA + 3]
+    inertia = st[R_INERTIA, 0:3]
     sigma_q_dp, sigma_q_omega = par[P_SIGMA_Q_DP], par[P_SIGMA_Q_OMEGA]
     hold_rate = flags[F_HOLD_RATE] != 0.0
     # -- 1. measurement update at t, Eq. 15, whitened -----------------------------------------
@@ -293,7 +294,7 @@ class Usquesd(FilterState, EstimatorCore):
         par[P_SIGMA_Q_DP], par[P_SIGMA_Q_OMEGA] = t.sigma_Q_dp, t.sigma_Q_omega
         par[P_SIGMA_GYRO], par[P_SIGMA_MAGN] = t.sigma_gyro, t.sigma_magn
         par[P_SR2], par[P_SRO2] = t.sigma_reset_att**2, t.sigma_reset_omega**2
-        self._v["flags"][F_INERTIA:F_INERTIA + 3] = inertia
+        self._v["inertia"][:] = inertia
         self.reset_rate = bool(reset_rate)
         self.hold_rate = bool(hold_rate)
         self.q_ref = self.q0
@@ -305,7 +306,7 @@ class Usquesd(FilterState, EstimatorCore):
     @property
     def inertia(self) -> np.ndarray:
         """Diagonal principal inertia, kg m^2 (a view of the state buffer)."""
-        return self._v["flags"][F_INERTIA:F_INERTIA + 3]
+        return self._v["inertia"]
 
     @property
     def reset_rate(self) -> bool:
