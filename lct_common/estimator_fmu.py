@@ -150,75 +150,71 @@ def filter_undo(r, st, bk, lay):
     return FMU_NONFINITE - k
 
 
+@njit(inline="always")
+def simple_fmu_end(r, st, bk, lay, status):
+    """The end of a simple core's FMU step: the outputs into ``r`` and ``status`` if they are all finite,
+    else the refusal (:func:`fmu_undo`)."""
+    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
+    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):
+        return status
+    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
+
+
+@njit(inline="always")
+def filter_fmu_end(r, st, bk, lay, status, n_diag):
+    """The end of a filter's FMU step: the outputs into ``r`` and ``status`` if they and the filter state
+    are all finite, else the refusal (:func:`filter_undo`)."""
+    if fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:n_diag]) and filter_ok(st):
+        return status
+    return filter_undo(r, st, bk, lay)
+
+
+# One FMU step per core, ``kernel(r, state, lay, count, h, tol)``: check the inputs (``FMU_BAD_INPUT``,
+# nothing changed), save the state into its backup (``state``: both, :func:`fmu_split`), the core's step on
+# views of ``r``, then the outputs, or the state back (``FMU_NONFINITE - k``).
 @njit
 def discretization_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``fmu_layout``; ``state``: the
-    state and its backup, ``fmu_split``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
     fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
-    discretization_step(st, r[qa:qa + 4], r[wa:wa + 3], count)
-    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
-    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
-        return 0
-    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
+    return simple_fmu_end(r, st, bk, lay, discretization_step(st, r[qa:qa + 4], r[wa:wa + 3], count))
 
 
 @njit
 def propagation_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``fmu_layout``; ``state``: the
-    state and its backup, ``fmu_split``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
     fmu_save(st, bk)
     g, qa = lay[L_GYRO], lay[L_QADCS]
-    status = propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count)
-    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
-    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
-        return status
-    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
+    return simple_fmu_end(r, st, bk, lay, propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count))
 
 
 @njit
 def extrapolation_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``fmu_layout``; ``state``: the
-    state and its backup, ``fmu_split``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
     fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
-    extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count)
-    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
-    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
-        return 0
-    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
+    return simple_fmu_end(r, st, bk, lay, extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count))
 
 
 @njit
 def usque_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the FMU's value array ``r`` (``fmu_layout``): check the
-    inputs (``FMU_BAD_INPUT``, nothing changed), save the state (``fmu_split``), :func:`usque_step`, outputs
-    into ``r`` if they and the filter state are finite (else the state back: ``FMU_NONFINITE - k``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
     filter_save(st, bk)
     g, m, b, qa = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS]
-    status = usque_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], count)
-    if fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:6]) and filter_ok(st):
-        return status
-    return filter_undo(r, st, bk, lay)
+    return filter_fmu_end(r, st, bk, lay, usque_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4],
+                                                     count), 6)
 
 
 @njit
 def usquesd_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the FMU's value array ``r`` (``fmu_layout``): check the
-    inputs (``FMU_BAD_INPUT``, nothing changed), save the state (``fmu_split``), :func:`usquesd_step`, outputs
-    into ``r`` if they and the filter state are finite (else the state back: ``FMU_NONFINITE - k``)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
@@ -226,9 +222,7 @@ def usquesd_fmu_step(r, state, lay, count, h, tol):
     g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], lay[L_TORQUE]
     status = usquesd_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
                           r[tq:tq + 3])
-    if fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:3]) and filter_ok(st):
-        return status
-    return filter_undo(r, st, bk, lay)
+    return filter_fmu_end(r, st, bk, lay, status, 3)
 
 
 class EstimatorSlave(VectorSlave):
