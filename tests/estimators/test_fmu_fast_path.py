@@ -1,8 +1,10 @@
 """The estimator FMUs' compiled do_step (lct_common.estimator_fmu.EstimatorSlave fast path) against the
 Python path it replaces, with the slave classes instantiated in this process (as pythonfmu does).
 
-The expected values are the Python path's: the core stepped through ``EstimatorCore.step`` and the
-outputs copied by ``_write_outputs`` (``VectorSlave.do_step``), the behaviour before the fast path.
+The expected values are the Python path's: the core stepped through its ``step`` method and the
+outputs copied by ``_write_outputs`` (``VectorSlave.do_step``). Both paths run the core's one compiled
+step, so this tests the adapter's compiled FMU step (layout, input check, output writes, undo), not the
+filter arithmetic: that is held by the recording (``test_recording.py``) and the filters' own tests.
 """
 
 import importlib
