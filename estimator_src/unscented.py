@@ -117,7 +117,7 @@ def filter_ok(st):
     return chk == 0.0
 
 
-@njit
+@njit(inline="always")
 def chol_lower(a, out):
     """Lower Cholesky factor of the symmetric matrix ``a`` into ``out``; False if ``a`` is not
     numerically positive definite (a pivot <= 0 or non-finite)."""
@@ -140,7 +140,7 @@ def chol_lower(a, out):
     return True
 
 
-@njit
+@njit(inline="always")
 def chol_solve_right(l, b, out):
     """``out = b (L L^T)^-1`` for a lower factor ``l`` (m x m) and ``b`` (k x m): the gain
     ``K = Pxy Pyy^-1`` without forming the inverse."""
@@ -432,7 +432,7 @@ class FilterState:
             log.warning("%s covariance was not positive definite; repaired (%d so far)", what, int(n))
 
 
-@njit
+@njit(inline="always")
 def fold_attitude_error(x, s, q_ref, q_hat):
     """The fold and reset of the attitude error: ``dp_norm = |dp|`` (paper Eq. 24) into ``s``,
     ``q_hat = dq(dp) (x) q_ref`` normalised (Eq. 9), then ``dp := 0``."""
@@ -444,7 +444,7 @@ def fold_attitude_error(x, s, q_ref, q_hat):
     x[2] = 0.0
 
 
-@njit
+@njit(inline="always")
 def add_process_noise(p, q_att, q_rest):
     """``P += blkdiag(q_att I3, q_rest I3)``: the attitude and the second block of both filters' state."""
     for i in range(3):
@@ -452,7 +452,7 @@ def add_process_noise(p, q_att, q_rest):
         p[3 + i, 3 + i] += q_rest
 
 
-@njit
+@njit(inline="always")
 def close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_att, q_rest):
     """The end of both filters' prediction, once the model has propagated the sigma points ``chi``
     (second block) and their quaternions ``qs``: their local errors about the propagated centre,
