@@ -33,22 +33,14 @@ import math
 import numpy as np
 
 from estimator_src.base import (
-    FMU_BAD_INPUT,
-    L_QADCS,
-    L_WADCS,
     SIMPLE_SIZE,
     SQ_HAT,
     SW_HAT,
     EstimatorCore,
     SimpleState,
-    fmu_inputs_ok,
-    fmu_save,
-    fmu_split,
-    fmu_undo,
-    fmu_write_outputs,
     update_due,
 )
-from lct_common.attitude import quat_from_rotvec, quat_mult, quat_mult_t, quat_normalize, rotvec_quat_t
+from lct_common.attitude import quat_mult_t, rotvec_quat_t
 from lct_common.jit import njit
 
 LINEAR, GEODESIC = 0, 1
@@ -77,14 +69,6 @@ def rotvec_of_t(d0, d1, d2, d3):
         return 2.0 * d0, 2.0 * d1, 2.0 * d2
     k = 2.0 * math.atan2(nv, d3) / nv
     return k * d0, k * d1, k * d2
-
-
-@njit
-def extrapolate(method, s, q_k, q_km1, phi):
-    """``q_hat`` at ``s = (t - t_k) / (t_k - t_{k-1})`` (module docstring), in one compiled call."""
-    if method == LINEAR:
-        return quat_normalize(q_k + s * (q_k - q_km1))
-    return quat_mult(quat_from_rotvec(s * phi), q_k)
 
 
 @njit
@@ -117,15 +101,10 @@ def extrapolation_on_update(st, q_adcs, omega_adcs):
 @njit
 def extrapolation_step(st, h, q_adcs, omega_adcs, count):
     """``EstimatorCore.step`` compiled on the state buffer: take an ADCS update, then extrapolate to
-    ``t + h`` (:func:`extrapolation_advance`)."""
+    ``t + h``."""
     if update_due(st, count):
         extrapolation_on_update(st, q_adcs, omega_adcs)
-    return extrapolation_advance(st, h)
-
-
-@njit
-def extrapolation_advance(st, h):
-    """``q_hat`` at ``t + h`` (:func:`extrapolate`, written without arrays); held until two updates."""
+    # q_hat at t + h (module docstring); held until two updates
     st[X_ELAPSED] += h
     interval = st[X_INTERVAL]
     if st[X_HAVE_KM1] == 0.0 or not interval > 0.0:
@@ -145,22 +124,6 @@ def extrapolation_advance(st, h):
         st[SQ_HAT], st[SQ_HAT + 1], st[SQ_HAT + 2], st[SQ_HAT + 3] = quat_mult_t(
             r1, r2, r3, r4, st[X_QK], st[X_QK + 1], st[X_QK + 2], st[X_QK + 3])
     return 0
-
-
-@njit
-def extrapolation_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
-    state and its backup, ``fmu_split``)."""
-    if not fmu_inputs_ok(r, lay, h, tol):
-        return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
-    fmu_save(st, bk)
-    qa, wa = lay[L_QADCS], lay[L_WADCS]
-    extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count)
-    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
-    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
-        return 0
-    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
 
 
 class Extrapolation(SimpleState, EstimatorCore):
@@ -205,16 +168,6 @@ class Extrapolation(SimpleState, EstimatorCore):
     def n_updates_used(self) -> int:
         return int(self._st[X_N_USED])
 
-    def on_update(self, q_adcs, omega_adcs):
-        extrapolation_on_update(self._st, np.asarray(q_adcs, dtype=float), np.asarray(omega_adcs, dtype=float))
-
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`extrapolation_step`)."""
         extrapolation_step(self._st, h, q_adcs, omega_adcs, int(adcs_count))
-
-    def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        extrapolation_advance(self._st, h)
-
-    def fmu_kernel(self):
-        return extrapolation_fmu_step, self._full
-

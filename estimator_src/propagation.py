@@ -19,46 +19,25 @@ step's rate (the compiled step returns ``FMU_GATED`` so that the FMU logs a warn
 
 from __future__ import annotations
 
-import numpy as np
-
 from estimator_src.base import (
-    FMU_BAD_INPUT,
     FMU_GATED,
     GYRO_GATE,
-    L_GYRO,
-    L_QADCS,
     SQ_HAT,
     SW_HAT,
     EstimatorCore,
     SimpleState,
-    fmu_inputs_ok,
-    fmu_save,
-    fmu_split,
-    fmu_undo,
-    fmu_write_outputs,
     in_range,
     update_due,
 )
-from lct_common.attitude import R_LCT_B, quat_propagate, quat_propagate_t
+from lct_common.attitude import quat_propagate_t
 from lct_common.jit import njit
-
-
-@njit
-def propagate_gyro(q, omega_gyro_L, h, omega_B):
-    """One step: ``omega_B = R_B<-LCT omega_gyro`` (written in place; Eq. 1, ``R_B<-LCT = R_LCT<-B``),
-    then the exact step of Eq. 6-7 for the held rate; returns ``q(t + h)``. One compiled call."""
-    for i in range(3):
-        acc = 0.0
-        for j in range(3):
-            acc += R_LCT_B[i, j] * omega_gyro_L[j]
-        omega_B[i] = acc
-    return quat_propagate(q, omega_B, h)
 
 
 @njit
 def propagation_step(st, h, omega_gyro_L, q_adcs, count):
     """``EstimatorCore.step`` compiled on the state buffer (``estimator_src.base.SimpleState``): take
-    an ADCS update, then the step of :func:`propagate_gyro` (``R_B<-LCT = diag(-1, -1, 1)``, Eq. 1),
+    an ADCS update, then the exact step of Eq. 6-7 for the held rate ``omega_B = R_B<-LCT omega_gyro``
+    (``R_B<-LCT = diag(-1, -1, 1)``, Eq. 1),
     with no array allocation."""
     if update_due(st, count):
         for i in range(4):
@@ -76,34 +55,9 @@ def propagation_step(st, h, omega_gyro_L, q_adcs, count):
     return status
 
 
-@njit
-def propagation_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the value array ``r`` (``estimator_src.base.fmu_layout``; ``state``: the
-    state and its backup, ``fmu_split``)."""
-    if not fmu_inputs_ok(r, lay, h, tol):
-        return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
-    fmu_save(st, bk)
-    g, qa = lay[L_GYRO], lay[L_QADCS]
-    status = propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count)
-    q_hat, omega_hat = st[SQ_HAT:SQ_HAT + 4], st[SW_HAT:SW_HAT + 3]
-    if fmu_write_outputs(r, lay, q_hat, omega_hat, st[0:0]):  # all finite
-        return status
-    return fmu_undo(r, st, bk, lay, q_hat, omega_hat, st[0:0])
-
-
 class Propagation(SimpleState, EstimatorCore):
     """Gyro propagation of the last ADCS attitude (see the module docstring)."""
-
-    def on_update(self, q_adcs, omega_adcs):
-        self.q_hat = np.asarray(q_adcs, dtype=float)
 
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`propagation_step`)."""
         propagation_step(self._st, h, omega_gyro_L, q_adcs, int(adcs_count))
-
-    def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        self.q_hat = propagate_gyro(self.q_hat.copy(), np.asarray(omega_gyro_L, dtype=float), h, self.omega_hat)
-
-    def fmu_kernel(self):
-        return propagation_fmu_step, self._full

@@ -9,12 +9,13 @@ arguments makes a step.
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
 
-from estimator_src.base import FMU_NONFINITE, L_NDIAG, fmu_first_nonfinite, fmu_write_outputs
 from lct_common.attitude import (
+    dp_mult_into,
     dp_to_dq_t,
     dq_to_dp_t,
     normalize_into,
@@ -42,7 +43,7 @@ W_SIGMA[0] = LAMBDA / (N + LAMBDA)
 _BLOCKS = (("q_ref", 1, 4), ("x", 1, N), ("p", N, N), ("chi", N_SIGMA, N), ("qs", N_SIGMA, 4), ("s", 1, 5),
            ("cnt", 1, 3), ("l", N, N), ("tmp", N, N), ("q_hat", 1, 4), ("omega_hat", 1, 3), ("zs", N_SIGMA, 6),
            ("wk", 20, 6), ("z", 1, 6), ("r_diag", 1, 6), ("v3", 1, 6), ("diag", 1, 6), ("par", 1, 6),
-           ("flags", 1, 6))
+           ("flags", 1, 6), ("inertia", 1, 3))
 ST_COLS = N
 BLOCK = {}
 _r = 0
@@ -52,7 +53,7 @@ for _name, _n, _m in _BLOCKS:
 ST_ROWS = _r
 """Shape of a filter's state buffer: (ST_ROWS, ST_COLS)."""
 (R_QREF, R_X, R_P, R_CHI, R_QS, R_S, R_CNT, R_L, R_TMP, R_QHAT, R_WHAT, R_ZS, R_WK, R_Z, R_RD, R_V3, R_DIAG, R_PAR,
- R_FLAGS) = (BLOCK[name][0] for name, _, _ in _BLOCKS)
+ R_FLAGS, R_INERTIA) = (BLOCK[name][0] for name, _, _ in _BLOCKS)
 # the scalar slots ``s``: have-sigma flag, dp_norm, repair and skipped-update counters, the repair count at
 # which the next warning is due; ``cnt``: the ADCS-update bookkeeping of estimator_src.base.EstimatorCore
 # (started flag, last adcs_count, number of updates)
@@ -116,22 +117,7 @@ def filter_ok(st):
     return chk == 0.0
 
 
-@njit
-def filter_undo(r, st, bk, lay):
-    """The refusal of a filter's FMU step whose outputs (``estimator_src.base.fmu_write_outputs``) or state
-    (:func:`filter_ok`) were not all finite: the :data:`SAVED_ROWS` back from ``bk``, the outputs as they
-    were, and ``FMU_NONFINITE - k`` (``k``: the first non-finite output slot, or the number of outputs for
-    the filter state). Kept out of the usual path (see ``estimator_src.base.fmu_undo``)."""
-    q_hat, omega_hat, diag = st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG]
-    k = fmu_first_nonfinite(lay, q_hat, omega_hat, diag)
-    if k < 0:
-        k = 7 + lay[L_NDIAG]
-    filter_restore(st, bk)
-    fmu_write_outputs(r, lay, q_hat, omega_hat, diag)
-    return FMU_NONFINITE - k
-
-
-@njit
+@njit(inline="always")
 def chol_lower(a, out):
     """Lower Cholesky factor of the symmetric matrix ``a`` into ``out``; False if ``a`` is not
     numerically positive definite (a pivot <= 0 or non-finite)."""
@@ -154,7 +140,7 @@ def chol_lower(a, out):
     return True
 
 
-@njit
+@njit(inline="always")
 def chol_solve_right(l, b, out):
     """``out = b (L L^T)^-1`` for a lower factor ``l`` (m x m) and ``b`` (k x m): the gain
     ``K = Pxy Pyy^-1`` without forming the inverse."""
@@ -203,11 +189,10 @@ def repair_spd(p, floor_rel=1e-12, floor_abs=1e-30):
     symmetrize(p)
 
 
-@njit
 def weights():
-    w = np.full(N_SIGMA, 0.5 / (N + LAMBDA))
-    w[0] = LAMBDA / (N + LAMBDA)
-    return w
+    """The sigma-point weights ``W_0 = lambda / (n + lambda)``, ``W_i = 1 / (2 (n + lambda))`` (a copy of
+    :data:`W_SIGMA`)."""
+    return W_SIGMA.copy()
 
 
 @njit
@@ -304,32 +289,10 @@ def measurement_update_ws(chi, x, p, zs, z, r_diag, w, wk):
         pzz[i, i] += r_diag[i]
         for j in range(i + 1, m):
             pzz[j, i] = pzz[i, j]
-    # Cholesky factor of Pzz in place (lower triangle; chol_lower's arithmetic), then the gain
-    # K = Pxz Pzz^-1 row by row (chol_solve_right's)
-    for j in range(m):
-        acc = pzz[j, j]
-        for k in range(j):
-            acc -= pzz[j, k] * pzz[j, k]
-        if not (acc > 0.0) or not math.isfinite(acc):
-            return False
-        d = math.sqrt(acc)
-        pzz[j, j] = d
-        for i in range(j + 1, m):
-            acc = pzz[i, j]
-            for k in range(j):
-                acc -= pzz[i, k] * pzz[j, k]
-            pzz[i, j] = acc / d
-    for r in range(N):
-        for i in range(m):
-            acc = pxz[r, i]
-            for j in range(i):
-                acc -= pzz[i, j] * gain[r, j]
-            gain[r, i] = acc / pzz[i, i]
-        for i in range(m - 1, -1, -1):
-            acc = gain[r, i]
-            for j in range(i + 1, m):
-                acc -= pzz[j, i] * gain[r, j]
-            gain[r, i] = acc / pzz[i, i]
+    # K = Pxz Pzz^-1 through the Cholesky factor of Pzz, made in place
+    if not chol_lower(pzz, pzz):
+        return False
+    chol_solve_right(pzz, pxz, gain)
     for i in range(N):
         acc = 0.0
         for j in range(m):
@@ -389,11 +352,11 @@ class FilterState:
     _F_RESET = 0
     _N_DIAG = 6
 
-    def undo_fmu_step(self):
+    def restore_backup(self):
         filter_restore(self._st, self._full[ST_ROWS:])
 
     def _init_state(self):
-        # the state and, below it, the backup an FMU step keeps of it (estimator_src.base.fmu_split)
+        # the state and, below it, the room for a backup of it
         self._full = np.zeros((2 * ST_ROWS, ST_COLS))
         self._st = self._full[:ST_ROWS]
         self._v = state_views(self._st)
@@ -456,6 +419,10 @@ class FilterState:
     def dp_norm(self) -> float:
         return float(self._v["s"][S_DP_NORM])
 
+    def log_repairs(self):
+        """:meth:`_log_repairs` on the module logger of the filter (``_NAME``)."""
+        self._log_repairs(logging.getLogger(type(self).__module__), self._NAME)
+
     def _log_repairs(self, log, what):
         """Log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding."""
         s = self._v["s"]
@@ -463,6 +430,42 @@ class FilterState:
         if n > s[S_LOG_AT]:
             s[S_LOG_AT] = 10 ** math.ceil(math.log10(n + 0.5)) - 1
             log.warning("%s covariance was not positive definite; repaired (%d so far)", what, int(n))
+
+
+@njit(inline="always")
+def fold_attitude_error(x, s, q_ref, q_hat):
+    """The fold and reset of the attitude error: ``dp_norm = |dp|`` (paper Eq. 24) into ``s``,
+    ``q_hat = dq(dp) (x) q_ref`` normalised (Eq. 9), then ``dp := 0``."""
+    s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
+    normalize_into(q_hat)
+    x[0] = 0.0
+    x[1] = 0.0
+    x[2] = 0.0
+
+
+@njit(inline="always")
+def add_process_noise(p, q_att, q_rest):
+    """``P += blkdiag(q_att I3, q_rest I3)``: the attitude and the second block of both filters' state."""
+    for i in range(3):
+        p[i, i] += q_att
+        p[3 + i, 3 + i] += q_rest
+
+
+@njit(inline="always")
+def close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_att, q_rest):
+    """The end of both filters' prediction, once the model has propagated the sigma points ``chi``
+    (second block) and their quaternions ``qs``: their local errors about the propagated centre,
+    the predicted moments plus ``blkdiag(q_att I3, q_rest I3)``, ``q_ref = qs[0]`` (the sigma points
+    stay valid for the next measurement update) and the output ``q_hat = dq(dp) (x) q_ref``."""
+    to_local_errors(chi, qs)
+    predicted_moments(chi, x, p, W_SIGMA)
+    add_process_noise(p, q_att, q_rest)
+    for i in range(4):
+        q_ref[i] = qs[0, i]
+    s[S_HAVE_SIGMA] = 1.0
+    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
+    normalize_into(q_hat)
 
 
 @njit

@@ -6,13 +6,13 @@ State and frames
 ``x = [dp; beta]`` (stored in this order; Eq. 10 writes ``[beta; dp]``, same values): ``dp`` the
 local attitude error as generalised Rodrigues parameters (Eq. 8-9, a = 1, f = 4) relative to a
 reference attitude ``q_ref`` (body axes), ``beta`` the gyro bias in the **LCT** frame (rad/s, as
-the ICD's ``bias_hat``). Gyro model Eq. 11: ``omega_gyro = R_LCT<-B omega_B + beta + eta_v``,
+the FMU's ``bias_hat``). Gyro model Eq. 11: ``omega_gyro = R_LCT<-B omega_B + beta + eta_v``,
 ``beta_dot = eta_u``; the filter propagates with ``omega_B = R_LCT<-B (omega_gyro - beta)``.
 Measurement Eq. 12: ``y = A(q) b_ref + v``, with ``y = R_LCT<-B b_magn`` (body), ``R = sigma_magn^2 I``
 (T^2; Eq. 20).
 
-One step from ``t`` to ``t + h`` (inputs sampled at ``t``; ``shared/NOTES.md``, USQUE step by step)
------------------------------------------------------------------------------------------------
+One step from ``t`` to ``t + h`` (inputs sampled at ``t``)
+-------------------------------------------------
 1. Measurement update at ``t`` with the sigma points propagated in the previous step (no redraw);
    after a reset or at the first step, sigma points are drawn from ``(x, P)`` instead:
    ``y_i = A(q_i) b_ref``, ``y_bar = sum W_i y_i``, ``Pyy = sum W_i (y_i - y_bar)(.)^T + R``,
@@ -36,9 +36,8 @@ Reset at an ADCS update (``reset=True``)
 (the update's own uncertainty) and the attitude-bias cross terms are zeroed; the bias and its
 covariance are kept. Keeping the old attitude block would make the filter believe it is still
 uncertain by its old amount (about the field direction, which the magnetometer cannot see) and
-let magnetometer noise move an attitude that is in fact known: worse than plain propagation
-(``shared/NOTES.md``). The bias is what the filter has learnt across updates; the ADCS does not
-know it.
+let magnetometer noise move an attitude that is in fact known: worse than plain propagation.
+The bias is what the filter has learnt across updates; the ADCS does not know it.
 
 Robustness: ``P`` is symmetrised after every update; if a Cholesky factorisation fails, ``P`` is
 replaced by its symmetric part with eigenvalues clipped at 1e-12 of the largest (see
@@ -63,33 +62,19 @@ import math
 import numpy as np
 
 from estimator_src.base import (
-    FMU_BAD_INPUT,
     FMU_GATED,
     FMU_REPAIRED,
     GYRO_GATE,
-    L_BREF,
-    L_GYRO,
-    L_MAGN,
-    L_QADCS,
     MAGN_GATE,
     EstimatorCore,
-    fmu_inputs_ok,
-    fmu_split,
-    fmu_write_outputs,
     in_range,
     update_taken,
 )
 from estimator_src.tuning import CONSISTENT, DYNAMIC, UsqueTuning, usque_tuning
 from estimator_src.unscented import (
-    A_GRP,
-    F_GRP,
     N_SIGMA,
     R_CNT,
-    R_DIAG,
     R_FLAGS,
-    R_QHAT,
-    R_S,
-    R_WHAT,
     S_DP_NORM,
     S_HAVE_SIGMA,
     S_LOG_AT,
@@ -97,17 +82,15 @@ from estimator_src.unscented import (
     S_SKIPPED,
     W_SIGMA,
     FilterState,
+    add_process_noise,
+    close_prediction,
     draw_sigma,
-    filter_ok,
-    filter_save,
-    filter_undo,
+    fold_attitude_error,
     kernel_views,
     measurement_update_ws,
-    predicted_moments,
     reset_attitude,
-    to_local_errors,
 )
-from lct_common.attitude import dp_mult_into, normalize_into, rotate_t, rotvec_step_t
+from lct_common.attitude import rotate_t, rotvec_step_t
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
@@ -120,11 +103,15 @@ F_RESET = 0
 
 
 @njit
-def usque_advance(st, h, omega_L, b_magn_L, b_N):
+def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
     """One USQUE step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
-    slots), from the samples as the LCT delivers them. Afterwards ``q_hat``, ``omega_hat`` (body) and
-    ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing.
-    Returns ``FMU_GATED`` when a sample was rejected, else 0."""
+    slots), from the samples as the LCT delivers them: the ADCS-update detection and reset
+    (``estimator_src.base.update_taken``), then the filter. Afterwards ``q_hat``, ``omega_hat`` (body)
+    and ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing.
+    Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged, else ``FMU_GATED`` when a
+    sample was rejected, else 0."""
+    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
+        usque_on_update(st, q_adcs)
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
         kernel_views(st))
     sigma_v, sigma_u = par[P_SIGMA_V], par[P_SIGMA_U]
@@ -159,47 +146,31 @@ def usque_advance(st, h, omega_L, b_magn_L, b_N):
     if not magn_ok or not measurement_update_ws(chi, x, p, ys, y_B, r_diag[0:3], W_SIGMA, wk):
         s[S_SKIPPED] += 1.0  # a rejected sample or a degenerate measurement: keep the prediction
     # -- 2. fold dp into the attitude, then reset dp (Eq. 9, 24) -------------------------------
-    s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
-    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
-    normalize_into(q_hat)
-    x[0] = 0.0
-    x[1] = 0.0
-    x[2] = 0.0
+    fold_attitude_error(x, s, q_ref, q_hat)
     # -- 3. sigma points of (x, P + Qbar) about q_hat (Eq. 19) ---------------------------------
     q_att = 0.5 * h * (sigma_v * sigma_v - sigma_u * sigma_u * h * h / 6.0)
     q_bias = 0.5 * h * sigma_u * sigma_u
-    for i in range(3):
-        p[i, i] += q_att
-        p[3 + i, 3 + i] += q_bias
+    add_process_noise(p, q_att, q_bias)
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate each sigma point with its own bias ----------------------------------------
     for k in range(N_SIGMA):
         # omega_B = R_LCT<-B (omega_gyro - beta_k), R = diag(-1, -1, 1) (Eq. 1)
         qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = rotvec_step_t(-(g0 - chi[k, 3]), -(g1 - chi[k, 4]), g2 - chi[k, 5],
                                                                h, qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3])
-    to_local_errors(chi, qs)
     # -- 5. predicted mean and covariance, plus Qbar again --------------------------------------
-    predicted_moments(chi, x, p, W_SIGMA)
-    for i in range(3):
-        p[i, i] += q_att
-        p[3 + i, 3 + i] += q_bias
-    for i in range(4):
-        q_ref[i] = qs[0, i]
-    s[S_HAVE_SIGMA] = 1.0
-    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
-    normalize_into(q_hat)
+    close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_att, q_bias)
     # -- outputs: the bias-corrected rate in body axes, the diagnostics ---------------------------
     omega_hat[0] = -(g0 - x[3])
     omega_hat[1] = -(g1 - x[4])
     omega_hat[2] = g2 - x[5]
     usque_diagnostics(x, p, s, diag)
-    return status
+    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else status
 
 
 @njit
 def usque_diagnostics(x, p, s, diag):
     """``diag = [bias_hat (3, LCT), sigma_att, sigma_bias, dp_norm]`` from the filter state (the
-    ICD's diagnostic outputs, in the order the FMU declares them)."""
+    FMU's diagnostic outputs, in the order the FMU declares them)."""
     for i in range(3):
         diag[i] = x[3 + i]
     diag[3] = math.sqrt(max(p[0, 0] + p[1, 1] + p[2, 2], 0.0))
@@ -216,34 +187,6 @@ def usque_on_update(st, q_adcs):
     s[S_HAVE_SIGMA] = 0.0
 
 
-@njit
-def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
-    """``EstimatorCore.step`` compiled: the ADCS-update detection and reset (estimator_src.base), then
-    :func:`usque_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged, else
-    ``FMU_GATED`` when a sample was rejected, else 0."""
-    s = st[R_S]
-    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
-        usque_on_update(st, q_adcs)
-    gated = usque_advance(st, h, omega_L, b_magn_L, b_N)
-    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else gated
-
-
-@njit
-def usque_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the FMU's value array ``r`` (``estimator_src.base.fmu_layout``): check the
-    inputs (``FMU_BAD_INPUT``, nothing changed), save the state (``fmu_split``), :func:`usque_step`, outputs
-    into ``r`` if they and the filter state are finite (else the state back: ``FMU_NONFINITE - k``)."""
-    if not fmu_inputs_ok(r, lay, h, tol):
-        return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
-    filter_save(st, bk)
-    g, m, b, qa = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS]
-    status = usque_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], count)
-    if fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:6]) and filter_ok(st):
-        return status
-    return filter_undo(r, st, bk, lay)
-
-
 class Usque(FilterState, EstimatorCore):
     """USQUE estimator core (see the module docstring for the algorithm and the reset).
 
@@ -258,6 +201,7 @@ class Usque(FilterState, EstimatorCore):
     """
 
     _F_RESET = F_RESET
+    _NAME = "USQUE"
     _N_DIAG = 6
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), tuning: int = CONSISTENT,
@@ -274,29 +218,12 @@ class Usque(FilterState, EstimatorCore):
         self.P = np.diag([t.sigma_dp0**2] * 3 + [t.sigma_beta0**2] * 3)  # Eq. 17
         usque_diagnostics(self.x, self.P, self.s, self.diag)
 
-    def on_update(self, q_adcs, omega_adcs):
-        usque_on_update(self._st, np.asarray(q_adcs, dtype=float))
-
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`usque_step`)."""
         if usque_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, int(adcs_count)):
             self._log_repairs(log, "USQUE")
 
-    def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        usque_advance(self._st, h, np.asarray(omega_gyro_L, dtype=float), np.asarray(b_magn_L, dtype=float),
-                      np.asarray(b_ref_N, dtype=float))
-        self._log_repairs(log, "USQUE")
-
-    def fmu_kernel(self):
-        return usque_fmu_step, self._full
-
-    def fmu_status(self, status):
-        if status == FMU_REPAIRED:
-            self._log_repairs(log, "USQUE")
-            return None
-        return super().fmu_status(status)
-
-    # -- diagnostics (ICD) -------------------------------------------------------------------------
+    # -- diagnostics ------------------------------------------------------------------------------
     @property
     def bias_hat(self) -> np.ndarray:
         """Estimated gyro bias, rad/s, LCT frame (a copy)."""

@@ -2,7 +2,7 @@
 21-23), built from the USQUE machinery of Crassidis & Markley (2003) with the state of the SDUKF
 of VanDyke, Schwartz & Hall (2004): attitude error and angular velocity.
 
-No public implementation exists (``shared/NOTES.md``); this one follows the paper's equations
+No public implementation exists; this one follows the paper's equations
 with the same unscented steps as :mod:`estimator_src.usque`.
 
 State and models
@@ -72,36 +72,21 @@ import math
 import numpy as np
 
 from estimator_src.base import (
-    FMU_BAD_INPUT,
     FMU_GATED,
     FMU_REPAIRED,
     GYRO_GATE,
-    L_BREF,
-    L_GYRO,
-    L_MAGN,
-    L_QADCS,
-    L_TORQUE,
-    L_WADCS,
     MAGN_GATE,
     TORQUE_GATE,
     EstimatorCore,
-    fmu_inputs_ok,
-    fmu_split,
-    fmu_write_outputs,
     in_range,
     update_taken,
 )
 from estimator_src.tuning import CONSISTENT, DYNAMIC, INERTIA_DEFAULT, UsquesdTuning, usquesd_tuning
 from estimator_src.unscented import (
-    A_GRP,
-    F_GRP,
     N_SIGMA,
     R_CNT,
-    R_DIAG,
     R_FLAGS,
-    R_QHAT,
-    R_S,
-    R_WHAT,
+    R_INERTIA,
     S_DP_NORM,
     S_HAVE_SIGMA,
     S_LOG_AT,
@@ -109,17 +94,15 @@ from estimator_src.unscented import (
     S_SKIPPED,
     W_SIGMA,
     FilterState,
+    add_process_noise,
+    close_prediction,
     draw_sigma,
-    filter_ok,
-    filter_save,
-    filter_undo,
+    fold_attitude_error,
     kernel_views,
     measurement_update_ws,
-    predicted_moments,
     reset_attitude,
-    to_local_errors,
 )
-from lct_common.attitude import dp_mult_into, normalize_into, rotate_t, rotvec_step_t
+from lct_common.attitude import rotate_t, rotvec_step_t
 from lct_common.jit import njit
 
 log = logging.getLogger(__name__)
@@ -127,8 +110,8 @@ log = logging.getLogger(__name__)
 # slots of the parameters ``par`` in the state buffer
 P_SIGMA_Q_DP, P_SIGMA_Q_OMEGA, P_SIGMA_GYRO, P_SIGMA_MAGN, P_SR2, P_SRO2 = range(6)
 """sigma_Q_dp, sigma_Q_omega, sigma_gyro, sigma_magn, sigma_reset_att^2, sigma_reset_omega^2."""
-F_RESET, F_RESET_RATE, F_HOLD_RATE, F_INERTIA = 0, 1, 2, 3
-"""Slots of ``flags``: the reset, reset_rate and hold_rate flags, the inertia (3 values, kg m^2)."""
+F_RESET, F_RESET_RATE, F_HOLD_RATE = 0, 1, 2
+"""Slots of ``flags``: the reset, reset_rate and hold_rate flags (the inertia has its own row, ``inertia``)."""
 
 
 @njit
@@ -166,15 +149,19 @@ def rk4_rate(w, inertia, m, h, w_mid, w_end):
 
 
 @njit
-def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
+def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B):
     """One USQUESD step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
     slots), from the samples as the LCT delivers them (rotated to body axes here, R_LCT<-B =
-    diag(-1, -1, 1) being its own inverse, Eq. 1). Afterwards ``q_hat``, ``omega_hat`` (the predicted
-    rate) and ``diag`` (:func:`usquesd_diagnostics`) of ``st`` hold the outputs at ``t + h``.
-    Allocates nothing."""
+    diag(-1, -1, 1) being its own inverse, Eq. 1): the ADCS-update detection and reset
+    (``estimator_src.base.update_taken``), then the filter. Afterwards ``q_hat``, ``omega_hat`` (the
+    predicted rate) and ``diag`` (:func:`usquesd_diagnostics`) of ``st`` hold the outputs at ``t + h``.
+    Allocates nothing. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged, else
+    ``FMU_GATED`` when a sample was rejected, else 0."""
+    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
+        usquesd_on_update(st, q_adcs, omega_adcs)
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
         kernel_views(st))
-    inertia = flags[F_INERTIA:F_INERTIA + 3]
+    inertia = st[R_INERTIA, 0:3]
     sigma_q_dp, sigma_q_omega = par[P_SIGMA_Q_DP], par[P_SIGMA_Q_OMEGA]
     hold_rate = flags[F_HOLD_RATE] != 0.0
     # -- 1. measurement update at t, Eq. 15, whitened -----------------------------------------
@@ -220,21 +207,14 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
     if not updated:
         s[S_SKIPPED] += 1.0
     # -- 2. fold and reset dp ------------------------------------------------------------------
-    s[S_DP_NORM] = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
-    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
-    normalize_into(q_hat)
-    x[0] = 0.0
-    x[1] = 0.0
-    x[2] = 0.0
+    fold_attitude_error(x, s, q_ref, q_hat)
     # -- 3. sigma points of P + Qbar, Qbar = Q / 2 (Eq. 22) --------------------------------------
     # with a held rate the rate noise acts at the sample instants only (after the step); with the
     # midpoint rate it acts during the step: half before the propagation, half after
     q_dp = 0.5 * sigma_q_dp * sigma_q_dp
     q_om_post = sigma_q_omega * sigma_q_omega if hold_rate else 0.5 * sigma_q_omega * sigma_q_omega
     q_om_pre = sigma_q_omega * sigma_q_omega - q_om_post
-    for i in range(3):
-        p[i, i] += q_dp
-        p[3 + i, 3 + i] += q_om_pre
+    add_process_noise(p, q_dp, q_om_pre)
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
     # -- 4. propagate rate (Eq. 14) and attitude of every sigma point with its own rate --------
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
@@ -250,26 +230,17 @@ def usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B):
             w0, w1, w2 = mid0, mid1, mid2
         qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = rotvec_step_t(w0, w1, w2, h, qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3])
         chi[k, 3], chi[k, 4], chi[k, 5] = e0, e1, e2
-    to_local_errors(chi, qs)
     # -- 5. predicted moments plus Qbar ---------------------------------------------------------
-    predicted_moments(chi, x, p, W_SIGMA)
-    for i in range(3):
-        p[i, i] += q_dp
-        p[3 + i, 3 + i] += q_om_post
-    for i in range(4):
-        q_ref[i] = qs[0, i]
-    s[S_HAVE_SIGMA] = 1.0
-    dp_mult_into(x, A_GRP, F_GRP, q_ref, q_hat)
-    normalize_into(q_hat)
+    close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_dp, q_om_post)
     for i in range(3):
         omega_hat[i] = x[3 + i]
     usquesd_diagnostics(x, p, s, diag)
-    return status
+    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else status
 
 
 @njit
 def usquesd_diagnostics(x, p, s, diag):
-    """``diag = [sigma_att, sigma_omega, dp_norm]`` from the filter state (the ICD's diagnostic
+    """``diag = [sigma_att, sigma_omega, dp_norm]`` from the filter state (the FMU's diagnostic
     outputs, in the order the FMU declares them)."""
     diag[0] = math.sqrt(max(p[0, 0] + p[1, 1] + p[2, 2], 0.0))
     diag[1] = math.sqrt(max(p[3, 3] + p[4, 4] + p[5, 5], 0.0))
@@ -291,34 +262,6 @@ def usquesd_on_update(st, q_adcs, omega_adcs):
     s[S_HAVE_SIGMA] = 0.0
 
 
-@njit
-def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B):
-    """``EstimatorCore.step`` compiled: the ADCS-update detection and reset (estimator_src.base), then
-    :func:`usquesd_advance`. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged."""
-    s = st[R_S]
-    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
-        usquesd_on_update(st, q_adcs, omega_adcs)
-    gated = usquesd_advance(st, h, omega_gyro_L, b_magn_L, b_N, torque_B)
-    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else gated
-
-
-@njit
-def usquesd_fmu_step(r, state, lay, count, h, tol):
-    """A whole FMU step on the FMU's value array ``r`` (``estimator_src.base.fmu_layout``): check the
-    inputs (``FMU_BAD_INPUT``, nothing changed), save the state (``fmu_split``), :func:`usquesd_step`, outputs
-    into ``r`` if they and the filter state are finite (else the state back: ``FMU_NONFINITE - k``)."""
-    if not fmu_inputs_ok(r, lay, h, tol):
-        return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
-    filter_save(st, bk)
-    g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], lay[L_TORQUE]
-    status = usquesd_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
-                          r[tq:tq + 3])
-    if fmu_write_outputs(r, lay, st[R_QHAT, 0:4], st[R_WHAT, 0:3], st[R_DIAG, 0:3]) and filter_ok(st):
-        return status
-    return filter_undo(r, st, bk, lay)
-
-
 class Usquesd(FilterState, EstimatorCore):
     """USQUESD estimator core (see the module docstring).
 
@@ -334,6 +277,7 @@ class Usquesd(FilterState, EstimatorCore):
     """
 
     _F_RESET = F_RESET
+    _NAME = "USQUESD"
     _N_DIAG = 3
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), tuning: int = CONSISTENT,
@@ -350,7 +294,7 @@ class Usquesd(FilterState, EstimatorCore):
         par[P_SIGMA_Q_DP], par[P_SIGMA_Q_OMEGA] = t.sigma_Q_dp, t.sigma_Q_omega
         par[P_SIGMA_GYRO], par[P_SIGMA_MAGN] = t.sigma_gyro, t.sigma_magn
         par[P_SR2], par[P_SRO2] = t.sigma_reset_att**2, t.sigma_reset_omega**2
-        self._v["flags"][F_INERTIA:F_INERTIA + 3] = inertia
+        self._v["inertia"][:] = inertia
         self.reset_rate = bool(reset_rate)
         self.hold_rate = bool(hold_rate)
         self.q_ref = self.q0
@@ -362,7 +306,7 @@ class Usquesd(FilterState, EstimatorCore):
     @property
     def inertia(self) -> np.ndarray:
         """Diagonal principal inertia, kg m^2 (a view of the state buffer)."""
-        return self._v["flags"][F_INERTIA:F_INERTIA + 3]
+        return self._v["inertia"]
 
     @property
     def reset_rate(self) -> bool:
@@ -380,27 +324,10 @@ class Usquesd(FilterState, EstimatorCore):
     def hold_rate(self, value):
         self._v["flags"][F_HOLD_RATE] = 1.0 if value else 0.0
 
-    def on_update(self, q_adcs, omega_adcs):
-        usquesd_on_update(self._st, np.asarray(q_adcs, dtype=float), np.asarray(omega_adcs, dtype=float))
-
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`usquesd_step`)."""
         if usquesd_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, int(adcs_count), torque_B):
             self._log_repairs(log, "USQUESD")
-
-    def advance(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, torque_B):
-        usquesd_advance(self._st, h, np.asarray(omega_gyro_L, dtype=float), np.asarray(b_magn_L, dtype=float),
-                        np.asarray(b_ref_N, dtype=float), np.asarray(torque_B, dtype=float))
-        self._log_repairs(log, "USQUESD")
-
-    def fmu_kernel(self):
-        return usquesd_fmu_step, self._full
-
-    def fmu_status(self, status):
-        if status == FMU_REPAIRED:
-            self._log_repairs(log, "USQUESD")
-            return None
-        return super().fmu_status(status)
 
     @property
     def sigma_att(self) -> float:
