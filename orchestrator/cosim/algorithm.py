@@ -1,6 +1,6 @@
 """The master algorithm: one loop, run by every stepping process of a run on its group of components.
 
-Time is an integer count of 1 µs ticks (ICD); every component's period is a whole number of
+Time is an integer count of 1 µs ticks (docs/interface.md); every component's period is a whole number of
 ticks and the loop advances by their greatest common divisor. At a communication point t
 (deterministic; sample-and-hold between points):
 

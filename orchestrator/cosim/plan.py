@@ -17,7 +17,7 @@ Rules (each refusal is an :class:`~.ssp_loader.SspError` naming file, element an
 - overrides (``component.variable=value``) follow the same checks; ``*`` sets a variable in every
   component that has it;
 - periods come from the run's options, ``osp:StepSizeHint`` or the FMU's default experiment, are
-  a whole number of 1 µs ticks (ICD) and divide the duration; a sink's period is a multiple of
+  a whole number of 1 µs ticks (docs/interface.md) and divide the duration; a sink's period is a multiple of
   its sources' periods; start and stop times are finite.
 """
 
@@ -31,7 +31,7 @@ from pathlib import Path
 from orchestrator import ssp_gen
 from orchestrator.cosim.ssp_loader import SspError, SystemXml
 
-TICK = ssp_gen.TICK_S          # a Fraction: 1 µs (ICD)
+TICK = ssp_gen.TICK_S          # a Fraction: 1 µs (docs/interface.md)
 TICK_S = float(TICK)
 INT32 = (-(2 ** 31), 2 ** 31 - 1)
 

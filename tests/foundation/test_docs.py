@@ -49,15 +49,11 @@ def test_a_drifted_document_is_caught_and_rewritten(built_fmus, tmp_path):
 
 
 OUTSIDE = re.compile(r"shared/|(?<!docs/)\b(?-i:ICD|NOTES)\.md\b|\bissues? #?\d+\b|\bissue-\d+", re.IGNORECASE)
-NOT_YET_SWEPT = ("estimator_src/", "lct_common/fmu_adapter.py", "tests/estimators/", "orchestrator/cosim/")
-"""Parts whose own engineers sweep them (the rule holds for them too once they have)."""
-
-
 def test_no_file_points_outside_the_repository():
     files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
     hits = []
     for f in files:
-        if f.startswith(NOT_YET_SWEPT) or f.endswith((".parquet", ".fmu", ".ssp", ".png")) or f == THIS:
+        if f.endswith((".parquet", ".fmu", ".ssp", ".png")) or f == THIS:
             continue
         path = ROOT / f
         if not path.is_file():
