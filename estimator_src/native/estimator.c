@@ -3,8 +3,10 @@
 
 #include <math.h>
 #include <stdio.h>
+#include <string.h>
 
 #include "model.h"
+#include "ranges.h"
 #include "variables.h"
 
 /* estimator_src.base.update_taken: the ADCS update detection of EstimatorCore.step, the 1 Hz reset of
@@ -53,6 +55,10 @@ int estimator_check_inputs(const double *v, double h, char *msg, size_t n) {
         snprintf(msg, n, "communication step size must be positive and finite, got %.17g", h);
         return MODEL_REFUSED;
     }
+    if (h > MAX_STEP) {
+        snprintf(msg, n, "communication step size %.17g s exceeds the longest this FMU takes, %g s", h, MAX_STEP);
+        return MODEL_REFUSED;
+    }
     for (size_t vr = 0; vr < N_VARS; ++vr) {
         const VariableInfo *var = &VARIABLES[vr];
         if (var->causality == VC_INPUT && var->type == VT_REAL && !isfinite(v[vr])) {
@@ -67,6 +73,16 @@ int estimator_check_inputs(const double *v, double h, char *msg, size_t n) {
         return MODEL_REFUSED;
     }
     return MODEL_OK;
+}
+
+/* estimator_src.base.in_range: every component of the 3-vector within [-gate, gate]. */
+int in_range(const double *x, double gate) { return fabs(x[0]) <= gate && fabs(x[1]) <= gate && fabs(x[2]) <= gate; }
+
+/* The warning of a step that rejected a sample (EstimatorCore.fmu_status), after any other warning in msg. */
+int gated_warning(char *msg, size_t n) {
+    const size_t k = strlen(msg);
+    snprintf(msg + k, n - k, "%s%s", k ? "; " : "", GATED_MESSAGE);
+    return MODEL_WARNING;
 }
 
 /* EstimatorSlave._write_outputs. */

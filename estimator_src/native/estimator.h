@@ -44,9 +44,16 @@ void estimator_base_start(EstimatorBase *b, const double *v);
 int simple_start(void *state, double *v, char *msg, size_t n);
 
 /* The per-step input check, in one place: the step size positive and finite, every Real input
- * finite, q_adcs of unit norm within QUAT_NORM_TOL. 0 if all is well, else MODEL_REFUSED with the
+ * at most MAX_STEP (ranges.h), every Real input finite, q_adcs of unit norm within QUAT_NORM_TOL. 0 if all is well, else MODEL_REFUSED with the
  * reason (naming the variable) in msg. */
 int estimator_check_inputs(const double *v, double h, char *msg, size_t n);
+
+/* True when every component of the 3-vector x lies in [-gate, gate] (the sensor gates of ranges.h: a
+ * sample beyond them cannot come from the sensor and is rejected inside the step). */
+int in_range(const double *x, double gate);
+
+/* MODEL_WARNING with the rejected-sample warning appended to msg (which may hold another warning). */
+int gated_warning(char *msg, size_t n);
 
 /* q_hat, omega_hat and ndiag diagnostics (declared consecutively from VR_diag) into v. */
 void estimator_write_outputs(double *v, const double q_hat[4], const double omega_hat[3], const double *diag,

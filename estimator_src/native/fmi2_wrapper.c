@@ -8,9 +8,10 @@
  *
  * Status discipline: a NULL or bad argument, an unknown value reference, a call in the wrong state
  * or an unsupported call returns fmi2Error with a log message naming the call and the argument; a
- * refused fmi2DoStep (bad input, bad step size, or a step whose outputs would not be finite) returns
- * fmi2Discard and changes nothing; a bad parameter fails fmi2ExitInitializationMode with fmi2Error,
- * after which every step is refused until fmi2Reset. FMU state (get/set/serialize) is not supported
+ * refused fmi2DoStep (bad input, a step size beyond (0, MAX_STEP], a numerical failure, or a step whose
+ * outputs would not be finite) returns fmi2Discard and changes nothing; a parameter outside its valid
+ * range (param_rules.h, generated from the Python twin's declarations) fails fmi2ExitInitializationMode
+ * with fmi2Error, each bad one logged with its range, after which every step is refused until fmi2Reset. FMU state (get/set/serialize) is not supported
  * (canGetAndSetFMUstate = false).
  */
 #include <math.h>
@@ -21,6 +22,7 @@
 
 #include "fmi2Functions.h"
 #include "model.h"
+#include "param_rules.h"
 #include "variables.h"
 
 typedef enum { ST_INSTANTIATED, ST_INIT_MODE, ST_STEP_COMPLETE, ST_TERMINATED } CallState;
@@ -215,12 +217,93 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     return fmi2OK;
 }
 
+/* lct_common.ranges Interval._ok */
+static int interval_ok(const ParamRule *r, double x) {
+    if (!isfinite(x)) return 0;
+    if (r->integer && x != floor(x)) return 0;
+    const int lo_ok = r->lo_open ? x > r->lo : x >= r->lo;
+    const int hi_ok = r->hi_open ? x < r->hi : x <= r->hi;
+    return lo_ok && hi_ok;
+}
+
+/* One element under the rule's inner range (Interval or Choice); OrPreset: a negative finite value too. */
+static int element_ok(const ParamRule *r, double x) {
+    if (r->or_preset && isfinite(x) && x < 0.0) return 1;
+    if (r->kind == RULE_CHOICE) {
+        for (int k = 0; k < r->n_choices; ++k)
+            if (x == r->choices[k]) return 1;
+        return 0;
+    }
+    return interval_ok(r, x);
+}
+
+/* The values of a parameter as the message shows them: one number, or [a, b, ...]. */
+static void format_values(const double *x, size_t n, char *out, size_t size) {
+    if (n == 1) {
+        snprintf(out, size, "%.17g", x[0]);
+        return;
+    }
+    size_t k = (size_t)snprintf(out, size, "[");
+    for (size_t i = 0; i < n && k < size; ++i) k += (size_t)snprintf(out + k, size - k, "%s%.17g", i ? ", " : "", x[i]);
+    if (k < size) snprintf(out + k, size - k, "]");
+}
+
+/* lct_common.ranges.check: 1 if the parameter is valid, else 0 with the message "parameter NAME = VALUE
+ * is invalid; valid: RANGE" in msg. */
+static int parameter_ok(const ParamRule *r, const double *v, char *msg, size_t size) {
+    const double *x = v + r->vr;
+    char shown[400], why[460];
+    format_values(x, r->n, shown, sizeof shown);
+    if (r->kind == RULE_QUATERNION) {
+        int finite = 1;
+        for (size_t i = 0; i < r->n; ++i) finite = finite && isfinite(x[i]);
+        const double norm = finite ? hypot(hypot(x[0], x[1]), hypot(x[2], x[3])) : 0.0; /* no overflow */
+        if (finite && norm >= r->lo && norm <= r->hi) return 1;
+        if (finite)
+            snprintf(why, sizeof why, "%s (norm %.9g)", shown, norm);
+        else
+            snprintf(why, sizeof why, "%s (not finite)", shown);
+    } else {
+        size_t bad = r->n;
+        for (size_t i = 0; i < r->n && bad == r->n; ++i)
+            if (!element_ok(r, x[i])) bad = i;
+        if (bad == r->n) return 1;
+        if (r->n > 1)
+            snprintf(why, sizeof why, "%s (element %zu)", shown, bad + 1);
+        else
+            snprintf(why, sizeof why, "%s", shown);
+    }
+    snprintf(msg, size, "parameter %s = %s is invalid; valid: %s", r->name, why, r->text);
+    return 0;
+}
+
+/* Every parameter against its valid range, as the Python twin checks them when initialisation ends:
+ * each bad one logged; the first (and how many more) kept as the instance's failure. 1 if all valid. */
+static int parameters_valid(Instance *in) {
+    int bad = 0;
+    char msg[sizeof in->failure];
+    for (size_t k = 0; k < N_PARAM_RULES; ++k) {
+        if (parameter_ok(&PARAM_RULES[k], in->v, msg, sizeof msg)) continue;
+        LOG_ERROR(in, "[%s] %s", in->name, msg);
+        if (bad++ == 0) memcpy(in->failure, msg, sizeof in->failure);
+    }
+    if (bad > 1) {
+        const size_t k = strlen(in->failure);
+        snprintf(in->failure + k, sizeof in->failure - k, " (and %d more)", bad - 1);
+    }
+    return bad == 0;
+}
+
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Instance *in = c;
     if (!in) return fmi2Error;
     if (!allowed(in, "fmi2ExitInitializationMode", MASK(ST_INIT_MODE))) return fmi2Error;
     in->state = ST_STEP_COMPLETE;
     in->msg[0] = '\0';
+    if (!parameters_valid(in)) {
+        in->failed = 1;
+        return fmi2Error;
+    }
     if (MODEL_INTERFACE.start(in->model, in->v, in->msg, sizeof in->msg) != MODEL_OK) {
         in->failed = 1;
         memcpy(in->failure, in->msg, sizeof in->failure);
@@ -431,8 +514,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     if (!in) return fmi2Error;
     if (!allowed(in, "fmi2DoStep", MASK(ST_STEP_COMPLETE))) return fmi2Error;
     if (in->failed) {
-        LOG_ERROR(in, "[%s] the instance is in an error state (%s); reset or free it at t = %.6f s", in->name,
-                  in->failure, t);
+        LOG_ERROR(in, "[%s] the instance cannot step: %s; set valid parameters and reset it, or free it at t = %.6f s",
+                  in->name, in->failure, t);
         return fmi2Discard;
     }
     memcpy(in->saved, in->v, sizeof in->v);
@@ -446,10 +529,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         /* nothing changes: the values and the state as before the call */
         memcpy(in->v, in->saved, sizeof in->v);
         memcpy(in->model, in->model_saved, MODEL_INTERFACE.state_size);
-        if (rc == MODEL_FAILED) {
-            in->failed = 1;
-            memcpy(in->failure, in->msg, sizeof in->failure);
-        }
+        /* a numerical failure inside the step refuses that step only, as an exception in the Python twin's
+         * step does: the instance stays usable */
         LOG_ERROR(in, "[%s] %s at t = %.6f s", in->name, in->msg, t);
         return fmi2Discard;
     }

@@ -12,6 +12,9 @@
  * Qbar = h/2 blkdiag((sigma_v^2 - sigma_u^2 h^2 / 6) I3, sigma_u^2 I3) (Eq. 19).
  * Reset at an ADCS update: q_ref := q_adcs, dp := 0, attitude block of P := sigma_reset_att^2 I,
  * cross terms zeroed; the bias and its covariance are kept.
+ * Rejected samples (ranges.h, the Python twin's gates): a gyro sample beyond GYRO_GATE is replaced by the
+ * previous step's corrected rate; a magnetometer sample or reference field beyond MAGN_GATE skips the
+ * measurement update. The step goes on and logs a warning.
  */
 #include <math.h>
 #include <stdio.h>
@@ -20,6 +23,7 @@
 #include "estimator.h"
 #include "filter_params.h"
 #include "model.h"
+#include "ranges.h"
 #include "unscented.h"
 #include "variables.h"
 
@@ -71,6 +75,23 @@ static int advance(Usque *s, double h, const double *omega_L, const double *b_ma
     UnscentedState *f = &s->f;
     const double sigma_v = s->sigma_v, sigma_u = s->sigma_u;
     int rep;
+    /* a sample beyond its sensor's range (ranges.h) is rejected: a gyro sample by holding the previous
+     * step's corrected rate, omega_L = R_LCT<-B omega_hat + beta; a magnetometer sample (or reference
+     * field) by skipping the measurement update */
+    int gated = 0;
+    double g0, g1, g2;
+    if (in_range(omega_L, GYRO_GATE)) {
+        g0 = omega_L[0];
+        g1 = omega_L[1];
+        g2 = omega_L[2];
+    } else {
+        g0 = -f->omega_hat[0] + f->x[3];
+        g1 = -f->omega_hat[1] + f->x[4];
+        g2 = f->omega_hat[2] + f->x[5];
+        gated = 1;
+    }
+    const int magn_ok = in_range(b_magn_L, MAGN_GATE) && in_range(b_N, MAGN_GATE);
+    if (!magn_ok) gated = 1;
     /* 1. measurement update at t (Eq. 12), the magnetometer sample in body axes (Eq. 1) */
     f->z[0] = -b_magn_L[0];
     f->z[1] = -b_magn_L[1];
@@ -84,7 +105,8 @@ static int advance(Usque *s, double h, const double *omega_L, const double *b_ma
     f->r_diag[0] = r2;
     f->r_diag[1] = r2;
     f->r_diag[2] = r2;
-    if (!ukf_measurement_update(f, 3)) f->skipped += 1.0; /* a degenerate measurement: keep the prediction */
+    if (!magn_ok || !ukf_measurement_update(f, 3))
+        f->skipped += 1.0; /* a rejected sample or a degenerate measurement: keep the prediction */
     /* 2. fold dp into the attitude, then reset dp (Eq. 9, 24) */
     ukf_fold(f);
     /* 3. sigma points of (x, P + Qbar) about q_hat (Eq. 19) */
@@ -94,7 +116,6 @@ static int advance(Usque *s, double h, const double *omega_L, const double *b_ma
     if ((rep = ukf_draw_sigma(f, f->q_hat)) < 0) return MODEL_FAILED;
     f->repairs += rep;
     /* 4. each sigma point propagated with its own bias, omega_B = R_LCT<-B (omega_gyro - beta_k) (Eq. 1, 11) */
-    const double g0 = omega_L[0], g1 = omega_L[1], g2 = omega_L[2];
     for (int k = 0; k < UKF_N_SIGMA; ++k) {
         const double *c = f->chi[k];
         const double w[3] = {-(g0 - c[3]), -(g1 - c[4]), g2 - c[5]};
@@ -108,11 +129,11 @@ static int advance(Usque *s, double h, const double *omega_L, const double *b_ma
     f->have_sigma = 1.0;
     ukf_output_attitude(f);
     /* outputs: the bias-corrected rate in body axes, the diagnostics */
-    f->omega_hat[0] = -(omega_L[0] - f->x[3]);
-    f->omega_hat[1] = -(omega_L[1] - f->x[4]);
-    f->omega_hat[2] = omega_L[2] - f->x[5];
+    f->omega_hat[0] = -(g0 - f->x[3]);
+    f->omega_hat[1] = -(g1 - f->x[4]);
+    f->omega_hat[2] = g2 - f->x[5];
     diagnostics(f);
-    return MODEL_OK;
+    return gated ? MODEL_WARNING : MODEL_OK;
 }
 
 /* usque_step: the input check, the ADCS-update detection and reset (paper Eq. 17 for the block it
@@ -122,12 +143,15 @@ static int step(void *state, double *v, double h, char *msg, size_t n) {
     const int rc = estimator_check_inputs(v, h, msg, n);
     if (rc != MODEL_OK) return rc;
     if (update_taken(&s->base.cnt, s->base.reset, v[VR_adcs_count])) ukf_reset_attitude(&s->f, v + VR_q_adcs, s->sr2);
-    if (advance(s, h, v + VR_omega_gyro, v + VR_b_magn, v + VR_b_ref) != MODEL_OK) {
+    const int rc_step = advance(s, h, v + VR_omega_gyro, v + VR_b_magn, v + VR_b_ref);
+    if (rc_step == MODEL_FAILED) {
         snprintf(msg, n, "ValueError in step: covariance not positive definite after repair");
         return MODEL_FAILED;
     }
     write_outputs(s, v);
-    return ukf_repair_warning(&s->f, "USQUE", msg, n) ? MODEL_WARNING : MODEL_OK;
+    const int repaired = ukf_repair_warning(&s->f, "USQUE", msg, n);
+    if (rc_step == MODEL_WARNING) return gated_warning(msg, n);
+    return repaired ? MODEL_WARNING : MODEL_OK;
 }
 
 const ModelInterface MODEL_INTERFACE = {sizeof(Usque), start, step};

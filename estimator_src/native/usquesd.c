@@ -20,6 +20,7 @@
 #include "estimator.h"
 #include "filter_params.h"
 #include "model.h"
+#include "ranges.h"
 #include "unscented.h"
 #include "variables.h"
 
@@ -140,7 +141,22 @@ static int advance(Usquesd *s, double h, const double *omega_gyro_L, const doubl
     f->z[4] = -b_magn_L[1] * im;
     f->z[5] = b_magn_L[2] * im;
     for (int j = 0; j < 6; ++j) f->r_diag[j] = 1.0;
-    if (!ukf_measurement_update(f, 6)) f->skipped += 1.0;
+    /* a sample beyond its sensor's range (ranges.h) is rejected: its three rows leave the measurement,
+     * which then has the other sensor's rows only (or is skipped) */
+    const int gyro_ok = in_range(omega_gyro_L, GYRO_GATE);
+    const int magn_ok = in_range(b_magn_L, MAGN_GATE) && in_range(b_N, MAGN_GATE);
+    int gated = !(gyro_ok && magn_ok), updated = 0;
+    if (gyro_ok && magn_ok) {
+        updated = ukf_measurement_update(f, 6);
+    } else if (gyro_ok || magn_ok) {
+        if (!gyro_ok) { /* the magnetometer rows into the first three columns */
+            for (int k = 0; k < UKF_N_SIGMA; ++k)
+                for (int j = 0; j < 3; ++j) f->zs[k][j] = f->zs[k][3 + j];
+            for (int j = 0; j < 3; ++j) f->z[j] = f->z[3 + j];
+        }
+        updated = ukf_measurement_update(f, 3);
+    }
+    if (!updated) f->skipped += 1.0;
     /* 2. fold and reset dp */
     ukf_fold(f);
     /* 3. sigma points of P + Qbar, Qbar = Q / 2 (Eq. 22); a held rate takes its noise after the step */
@@ -150,7 +166,13 @@ static int advance(Usquesd *s, double h, const double *omega_gyro_L, const doubl
     ukf_add_diagonal(f, q_dp, q_om_pre);
     if ((rep = ukf_draw_sigma(f, f->q_hat)) < 0) return MODEL_FAILED;
     f->repairs += rep;
-    /* 4. rate (Eq. 14) and attitude of every sigma point with its own rate */
+    /* 4. rate (Eq. 14) and attitude of every sigma point with its own rate; a torque no actuator of the
+     * satellite can give (beyond TORQUE_GATE) is rejected: the step is torque-free */
+    static const double zero[3] = {0.0, 0.0, 0.0};
+    if (!in_range(torque_B, TORQUE_GATE)) {
+        torque_B = zero;
+        gated = 1;
+    }
     for (int k = 0; k < UKF_N_SIGMA; ++k) {
         double *c = f->chi[k];
         const double w[3] = {c[3], c[4], c[5]};
@@ -170,7 +192,7 @@ static int advance(Usquesd *s, double h, const double *omega_gyro_L, const doubl
     ukf_output_attitude(f);
     for (int i = 0; i < 3; ++i) f->omega_hat[i] = f->x[3 + i];
     diagnostics(f);
-    return MODEL_OK;
+    return gated ? MODEL_WARNING : MODEL_OK;
 }
 
 /* usquesd_step: the input check, the ADCS-update detection and reset (paper Eq. 21 for the blocks it
@@ -180,12 +202,15 @@ static int step(void *state, double *v, double h, char *msg, size_t n) {
     const int rc = estimator_check_inputs(v, h, msg, n);
     if (rc != MODEL_OK) return rc;
     if (update_taken(&s->base.cnt, s->base.reset, v[VR_adcs_count])) on_update(s, v + VR_q_adcs, v + VR_omega_adcs);
-    if (advance(s, h, v + VR_omega_gyro, v + VR_b_magn, v + VR_b_ref, v + VR_torque) != MODEL_OK) {
+    const int rc_step = advance(s, h, v + VR_omega_gyro, v + VR_b_magn, v + VR_b_ref, v + VR_torque);
+    if (rc_step == MODEL_FAILED) {
         snprintf(msg, n, "ValueError in step: covariance not positive definite after repair");
         return MODEL_FAILED;
     }
     write_outputs(s, v);
-    return ukf_repair_warning(&s->f, "USQUESD", msg, n) ? MODEL_WARNING : MODEL_OK;
+    const int repaired = ukf_repair_warning(&s->f, "USQUESD", msg, n);
+    if (rc_step == MODEL_WARNING) return gated_warning(msg, n);
+    return repaired ? MODEL_WARNING : MODEL_OK;
 }
 
 const ModelInterface MODEL_INTERFACE = {sizeof(Usquesd), start, step};
