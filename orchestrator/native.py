@@ -90,6 +90,7 @@ def variables_header(md_root) -> str:
     ``VR_<name>`` per variable (the first element of a vector ``name[1..n]``)."""
     co = md_root.find("CoSimulation")
     rows, defines = [], []
+    cats = [c.get("name") for c in md_root.iterfind("LogCategories/Category")] or ["logAll"]
     svs = md_root.find("ModelVariables").findall("ScalarVariable")
     for k, sv in enumerate(svs):
         vr = int(sv.get("valueReference"))
@@ -100,8 +101,9 @@ def variables_header(md_root) -> str:
         value = {"true": 1.0, "false": 0.0}.get(start, None)
         value = float(start) if value is None else value
         name = sv.get("name")
+        initial_set = int(sv.get("initial") in ("exact", "approx"))
         rows.append(f'    {{"{name}", {_TYPES[typed.tag]}, {_CAUSALITIES[sv.get("causality", "local")]}, '
-                    f"{_c_double(value)}}},")
+                    f"{_c_double(value)}, {initial_set}}},")
         base, bracket, index = name.partition("[")
         if not bracket or index == "1]":
             defines.append(f"#define VR_{base} {vr}")
@@ -111,6 +113,8 @@ def variables_header(md_root) -> str:
         f'#define MODEL_IDENTIFIER "{co.get("modelIdentifier")}"',
         f'#define MODEL_GUID "{md_root.get("guid")}"',
         f"#define N_VARS {len(svs)}", *defines,
+        f"#define N_LOG_CATEGORIES {len(cats)}",
+        "static const char *const LOG_CATEGORIES[N_LOG_CATEGORIES] = {" + ", ".join(f'"{c}"' for c in cats) + "};",
         "static const VariableInfo VARIABLES[N_VARS] = {", *rows, "};", "#endif", ""])
 
 

@@ -11,6 +11,14 @@ def built_fmus():
     return {src.model_identifier: build_one(src)[0] for src in discover()}
 
 
+@pytest.fixture(scope="session")
+def built_native_fmus(built_fmus):
+    """Model identifier -> path of every native (C) estimator FMU, built from its Python twin."""
+    from orchestrator.native import build_native_all
+
+    return {p.stem: p for p in build_native_all(echo=lambda *a: None)}
+
+
 # pythonfmu 0.7.0 tears down its embedded-Python helper thread from a C destructor when the
 # process exits; in a Python host that already finalised its interpreter this sometimes aborts
 # ("corrupted double-linked list", SIGABRT) after everything has run (pythonfmu issues 213, 228).

@@ -11,7 +11,7 @@
  * refused fmi2DoStep (bad input, a step size beyond (0, MAX_STEP], a numerical failure, or a step whose
  * outputs would not be finite) returns fmi2Discard and changes nothing; a parameter outside its valid
  * range (param_rules.h, generated from the Python twin's declarations) fails fmi2ExitInitializationMode
- * with fmi2Error, each bad one logged with its range, after which every step is refused until fmi2Reset. FMU state (get/set/serialize) is not supported
+ * with fmi2Error, each bad one logged with its range, after which every step is fmi2Error until fmi2Reset. FMU state (get/set/serialize) is not supported
  * (canGetAndSetFMUstate = false).
  */
 #include <math.h>
@@ -107,10 +107,13 @@ static int check_vr(Instance *in, const char *call, fmi2ValueReference vr, VarTy
     return 1;
 }
 
-/* Who may be set when (FMI 2.0): inputs always (after instantiation), fixed parameters
- * before the end of initialisation, outputs never. */
+/* Who may be set when (FMI 2.0): inputs always (after instantiation), fixed parameters and outputs with
+ * initial="exact" before the end of initialisation (an output's value is then overwritten by the
+ * model's start), other outputs never. */
 static int check_settable(Instance *in, const char *call, fmi2ValueReference vr) {
     const VariableInfo *var = &VARIABLES[vr];
+    const int before_end = in->state == ST_INSTANTIATED || in->state == ST_INIT_MODE;
+    if (var->causality == VC_OUTPUT && var->initial_set && before_end) return 1; /* FMI 2.0: initial="exact" */
     if (var->causality == VC_OUTPUT || var->causality == VC_LOCAL) {
         LOG_ERROR(in, "[%s] %s: %s (value reference %u) is an output and cannot be set", in->name, call, var->name,
                   vr);
@@ -146,6 +149,15 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
         LOG_ERROR(in, "[%s] fmi2SetDebugLogging: categories is NULL with nCategories = %zu", in->name, nCategories);
         return fmi2Error;
     }
+    for (size_t i = 0; i < nCategories; ++i) {
+        size_t k = 0;
+        while (k < N_LOG_CATEGORIES && !(categories[i] && strcmp(categories[i], LOG_CATEGORIES[k]) == 0)) ++k;
+        if (k == N_LOG_CATEGORIES) {
+            LOG_ERROR(in, "[%s] fmi2SetDebugLogging: unknown log category '%s' (categories[%zu])", in->name,
+                      categories[i] ? categories[i] : "(NULL)", i);
+            return fmi2Error;
+        }
+    }
     in->logging_on = loggingOn != fmi2False;
     return fmi2OK;
 }
@@ -153,7 +165,6 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
-    (void)fmuResourceLocation;
     (void)visible;
     if (!functions) return NULL;
     Instance tmp = {0};
@@ -166,6 +177,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (fmuType != fmi2CoSimulation) {
         log_msg(&tmp, fmi2Error, "logStatusError", "[%s] fmi2Instantiate: fmuType %d is not fmi2CoSimulation",
                 instanceName, (int)fmuType);
+        return NULL;
+    }
+    /* nothing is read from the resources, but the location must be what FMI 2.0 says it is: a file: URI */
+    if (!fmuResourceLocation || strncmp(fmuResourceLocation, "file:", 5) != 0) {
+        log_msg(&tmp, fmi2Error, "logStatusError",
+                "[%s] fmi2Instantiate: fmuResourceLocation '%s' is not a file: URI of a local folder (file:///...)",
+                instanceName, fmuResourceLocation ? fmuResourceLocation : "(NULL)");
         return NULL;
     }
     if (!fmuGUID || strcmp(fmuGUID, MODEL_GUID) != 0) {
@@ -217,7 +235,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     return fmi2OK;
 }
 
-/* lct_common.ranges Interval._ok */
+/* lct_common.ranges Interval._ok: a parameter value within its declared range (FMI 2.0 parameter). */
 static int interval_ok(const ParamRule *r, double x) {
     if (!isfinite(x)) return 0;
     if (r->integer && x != floor(x)) return 0;
@@ -226,7 +244,7 @@ static int interval_ok(const ParamRule *r, double x) {
     return lo_ok && hi_ok;
 }
 
-/* One element under the rule's inner range (Interval or Choice); OrPreset: a negative finite value too. */
+/* FMI 2.0 parameter check: one element under the rule's inner range (Interval or Choice); OrPreset: a negative finite value too. */
 static int element_ok(const ParamRule *r, double x) {
     if (r->or_preset && isfinite(x) && x < 0.0) return 1;
     if (r->kind == RULE_CHOICE) {
@@ -237,7 +255,7 @@ static int element_ok(const ParamRule *r, double x) {
     return interval_ok(r, x);
 }
 
-/* The values of a parameter as the message shows them: one number, or [a, b, ...]. */
+/* The values of an FMI 2.0 parameter as the message shows them: one number, or [a, b, ...]. */
 static void format_values(const double *x, size_t n, char *out, size_t size) {
     if (n == 1) {
         snprintf(out, size, "%.17g", x[0]);
@@ -248,7 +266,7 @@ static void format_values(const double *x, size_t n, char *out, size_t size) {
     if (k < size) snprintf(out + k, size - k, "]");
 }
 
-/* lct_common.ranges.check: 1 if the parameter is valid, else 0 with the message "parameter NAME = VALUE
+/* lct_common.ranges.check (an FMI 2.0 parameter): 1 if the parameter is valid, else 0 with the message "parameter NAME = VALUE
  * is invalid; valid: RANGE" in msg. */
 static int parameter_ok(const ParamRule *r, const double *v, char *msg, size_t size) {
     const double *x = v + r->vr;
@@ -277,7 +295,7 @@ static int parameter_ok(const ParamRule *r, const double *v, char *msg, size_t s
     return 0;
 }
 
-/* Every parameter against its valid range, as the Python twin checks them when initialisation ends:
+/* Every FMI 2.0 parameter against its valid range, as the Python twin checks them when initialisation ends:
  * each bad one logged; the first (and how many more) kept as the instance's failure. 1 if all valid. */
 static int parameters_valid(Instance *in) {
     int bad = 0;
@@ -514,9 +532,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     if (!in) return fmi2Error;
     if (!allowed(in, "fmi2DoStep", MASK(ST_STEP_COMPLETE))) return fmi2Error;
     if (in->failed) {
+        /* FMI 2.0: after fmi2ExitInitializationMode returned fmi2Error only fmi2Get*, fmi2Reset and
+         * fmi2FreeInstance are allowed, so a step is an error (as the Python twin's binary answers) */
         LOG_ERROR(in, "[%s] the instance cannot step: %s; set valid parameters and reset it, or free it at t = %.6f s",
                   in->name, in->failure, t);
-        return fmi2Discard;
+        return fmi2Error;
     }
     memcpy(in->saved, in->v, sizeof in->v);
     memcpy(in->model_saved, in->model, MODEL_INTERFACE.state_size);
@@ -539,16 +559,20 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     return fmi2OK;
 }
 
-/* -- status (there are no asynchronous steps: only the last successful time is known) ---------------- */
+/* -- status (FMI 2.0: there are no asynchronous steps, so only the last successful time and "terminated"
+ * are known; the other kinds are fmi2Discard, as for the Python twins) ----------------------------- */
+#define STATUS_MASK (MASK(ST_STEP_COMPLETE) | MASK(ST_TERMINATED))
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    Instance *in = c;
     (void)s;
     (void)value;
-    return unsupported(c, "fmi2GetStatus", "no asynchronous step");
+    if (!in || !allowed(in, "fmi2GetStatus", STATUS_MASK)) return fmi2Error;
+    return fmi2Discard;
 }
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
     Instance *in = c;
-    if (!in) return fmi2Error;
-    if (s != fmi2LastSuccessfulTime) return unsupported(c, "fmi2GetRealStatus for this status kind", "no asynchronous step");
+    if (!in || !allowed(in, "fmi2GetRealStatus", STATUS_MASK)) return fmi2Error;
+    if (s != fmi2LastSuccessfulTime) return fmi2Discard;
     if (!value) {
         LOG_ERROR(in, "[%s] fmi2GetRealStatus: value is NULL", in->name);
         return fmi2Error;
@@ -557,17 +581,27 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
     return fmi2OK;
 }
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    Instance *in = c;
     (void)s;
     (void)value;
-    return unsupported(c, "fmi2GetIntegerStatus", "no asynchronous step");
+    if (!in || !allowed(in, "fmi2GetIntegerStatus", STATUS_MASK)) return fmi2Error;
+    return fmi2Discard;
 }
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)s;
-    (void)value;
-    return unsupported(c, "fmi2GetBooleanStatus", "no asynchronous step");
+    Instance *in = c;
+    if (!in || !allowed(in, "fmi2GetBooleanStatus", STATUS_MASK)) return fmi2Error;
+    if (s != fmi2Terminated) return fmi2Discard;
+    if (!value) {
+        LOG_ERROR(in, "[%s] fmi2GetBooleanStatus: value is NULL", in->name);
+        return fmi2Error;
+    }
+    *value = fmi2False; /* the model never asks to end the simulation */
+    return fmi2OK;
 }
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    Instance *in = c;
     (void)s;
     (void)value;
-    return unsupported(c, "fmi2GetStringStatus", "no asynchronous step");
+    if (!in || !allowed(in, "fmi2GetStringStatus", STATUS_MASK)) return fmi2Error;
+    return fmi2Discard;
 }

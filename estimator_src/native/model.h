@@ -22,6 +22,7 @@ typedef struct {
     VarType type;
     VarCausality causality;
     double start;
+    int initial_set; /* initial="exact" or "approx": settable before initialisation ends (FMI 2.0) */
 } VariableInfo;
 
 /* A parameter's valid range (lct_common/ranges.py), checked by the wrapper when initialisation ends;

@@ -10,6 +10,7 @@ The equality of their outputs with the twins' inside the study system is in
 from __future__ import annotations
 
 import ctypes
+import math
 import shutil
 import subprocess
 import sys
@@ -276,10 +277,9 @@ def test_a_refused_step_returns_discard_names_the_input_and_changes_nothing(buil
                     assert st == DISCARD, why
                     assert why in a.errors()
                     assert a.get_real(a.out)[1] == before
-                # a step whose outputs would not be finite (a finite but absurd gyro rate) is refused too
+                # a step longer than the 0.1 s an estimator takes is refused too
                 a.feed(k)
-                a.set_real({"omega_gyro[1]": 1e300})
-                assert a.step(k * 0.005) == DISCARD and "non-finite output" in a.errors()
+                assert a.step(k * 0.005, 0.1000001) == DISCARD and "exceeds the longest" in a.errors()
                 assert a.get_real(a.out)[1] == before
                 a.feed(k)
             for r in (a, b):
@@ -296,14 +296,34 @@ def test_a_bad_parameter_fails_initialisation_and_every_step_until_reset(usque):
     assert r.call("fmi2SetupExperiment", 0, 0.0, 0.0, 0, 0.0) == OK
     assert r.call("fmi2EnterInitializationMode") == OK
     assert r.call("fmi2SetInteger", (ctypes.c_uint * 1)(r.vr["tuning"]), 1, (ctypes.c_int * 1)(7)) == OK
-    assert r.call("fmi2ExitInitializationMode") == ERROR and "tuning must be 0" in r.errors()
+    assert r.call("fmi2ExitInitializationMode") == ERROR
+    assert "parameter tuning = 7 is invalid; valid: one of 0, 1 (paper, consistent)" in r.errors()
     r.feed(0)
-    assert r.step(0.0) == DISCARD and "error state" in r.errors() and "tuning" in r.errors()
+    assert r.step(0.0) == ERROR and "cannot step" in r.errors() and "tuning" in r.errors()
     # fmi2Reset: start values back (tuning = 1), a good initialisation, steps again
     assert r.call("fmi2Reset") == OK
     assert r.init() == OK
     r.feed(0)
     assert r.step(0.0) == OK
+
+
+def test_an_absurd_gyro_sample_is_rejected_inside_the_step_with_a_warning(built, tmp_path):
+    """1e300 rad/s is far beyond the gyro's range (1.1 x 250 deg/s): the step is made without it
+    (status OK, the rate of the previous step held, as the Python twin does) and a warning names the gate."""
+    r = Raw(built["EstimatorUsque"][1], tmp_path)
+    _setup_raw_prototypes(r)
+    try:
+        assert r.init() == OK
+        r.feed(0)
+        assert r.step(0.0) == OK
+        r.feed(1)
+        r.set_real({"omega_gyro[1]": 1e300})
+        assert r.step(0.005) == OK
+        assert any(s == 1 and "beyond its physical range" in m for s, m in r.log), r.log
+        _, out = r.get_real(r.out)
+        assert all(math.isfinite(x) for x in out)
+    finally:
+        r.free()
 
 
 def test_fmi2reset_gives_a_new_instances_outputs_and_trajectory(built, tmp_path):

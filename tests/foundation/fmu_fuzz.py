@@ -172,7 +172,9 @@ def _same(a, b):
     return len(a) == len(b) and all(x == y or (math.isnan(x) and math.isnan(y)) for x, y in zip(a, b))
 
 
-def _case(fz: _Fmu, ctrl, i: int) -> dict:
+def _case(fz: _Fmu, ctrl, i: int, trace: bool = False) -> dict:
+    """Case ``i``; with ``trace``, ``res["trace"]`` lists every call's status and the Real outputs after it
+    (initialisation first, then each fmi2DoStep), to compare two implementations of one FMU."""
     import numpy as np
 
     rng = np.random.default_rng([SEED, i, zlib.crc32(fz.md.coSimulation.modelIdentifier.encode())])
@@ -217,6 +219,9 @@ def _case(fz: _Fmu, ctrl, i: int) -> dict:
     if st == "fatal":
         prob.append("fmi2ExitInitializationMode returned fmi2Fatal")
     prev = run.outputs()
+    calls = res["trace"] = [] if trace else None
+    if trace:
+        calls.append(["init", st, prev])
     if not init_rejected and not _finite(prev):
         prob.append("non-finite output after initialisation")
     comparable = kind != "param"
@@ -226,6 +231,8 @@ def _case(fz: _Fmu, ctrl, i: int) -> dict:
         # fmi2Reset and fmi2FreeInstance: a step must be refused and change nothing.
         s = run.call(f.doStep, currentCommunicationPoint=0.0, communicationStepSize=H)
         res["statuses"][s] = res["statuses"].get(s, 0) + 1
+        if trace:
+            calls.append([0, s, run.outputs()])
         if s in ("ok", "warning"):
             prob.append(f"step 0: {s} after a rejected initialisation")
         elif s == "fatal":
@@ -250,6 +257,8 @@ def _case(fz: _Fmu, ctrl, i: int) -> dict:
         s = run.call(f.doStep, currentCommunicationPoint=t, communicationStepSize=h)
         res["statuses"][s] = res["statuses"].get(s, 0) + 1
         outs = run.outputs()
+        if trace:
+            calls.append([k, s, outs])
         if s == "fatal":
             prob.append(f"step {k}: fmi2Fatal")
             break
@@ -271,6 +280,8 @@ def _case(fz: _Fmu, ctrl, i: int) -> dict:
             run.set_good(k)
             s = run.call(f.doStep, currentCommunicationPoint=t, communicationStepSize=H)
             outs = run.outputs()
+            if trace:
+                calls.append([k, s, outs])
             if s != "ok":
                 prob.append(f"step {k}: the good step after a refused one was refused too ({s})")
                 break
@@ -299,6 +310,30 @@ def _child(fmu_path: str, unzipdir: str, first: int, last: int) -> None:
     anchor.free()
     sys.stdout.flush()
     os._exit(0)  # pythonfmu's teardown at exit can abort a Python host after all work is done
+
+
+def _trace_child(fmu_path: str, first: int, last: int) -> None:
+    """Cases ``first .. last - 1`` of one FMU with their traces (``_case(trace=True)``), one JSON line each."""
+    from fmpy import extract
+
+    fz = _Fmu(fmu_path, extract(fmu_path))
+    ctrl = _control(fz)
+    anchor = _Run(fz, "anchor")
+    for i in range(first, last):
+        print(json.dumps(_case(fz, ctrl, i, trace=True)), flush=True)
+    anchor.free()
+    sys.stdout.flush()
+    os._exit(0)
+
+
+def traces(fmu_path, first: int, last: int, timeout: float = 600.0) -> list[dict]:
+    """The cases ``first .. last - 1`` of an FMU with every call's status and outputs, run in a child
+    process. Two FMUs with one model identifier (a native FMU and its Python twin) get the same cases."""
+    proc = subprocess.run([sys.executable, __file__, "--trace", str(fmu_path), str(first), str(last)],
+                          capture_output=True, text=True, timeout=timeout)
+    if proc.returncode != 0:
+        raise RuntimeError(f"the trace child of {fmu_path} died (exit {proc.returncode}): {proc.stderr[-2000:]}")
+    return [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
 
 
 # -- the parent ------------------------------------------------------------------------------------------
@@ -418,5 +453,7 @@ def main(argv=None):
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
         _child(sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5]))
+    elif len(sys.argv) > 1 and sys.argv[1] == "--trace":
+        _trace_child(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))
     else:
         sys.exit(main())

@@ -1,7 +1,9 @@
-"""The value fuzzer (fmu_fuzz.py) on the six FMUs: hostile inputs, parameters and step sizes, each case
-on a fresh instance in a child process. The CI run takes as many cases as fit in about a minute; the
-``slow`` run takes 1000 per FMU (``pytest -m slow -s tests/foundation/test_fuzz_values.py``, or
-``python tests/foundation/fmu_fuzz.py fmus/*.fmu --cases 1000``)."""
+"""The value fuzzer (fmu_fuzz.py) on the six FMUs and the five native (C) estimator FMUs: hostile inputs,
+parameters and step sizes, each case on a fresh instance in a child process. The CI run takes as many
+cases as fit in about a minute; the ``slow`` run takes 1000 per FMU (``pytest -m slow -s
+tests/foundation/test_fuzz_values.py``, or ``python tests/foundation/fmu_fuzz.py fmus/*.fmu
+fmus/native/*.fmu --cases 1000``). A native FMU and its Python twin get the same cases (the cases are
+drawn from the model identifier), and answer them alike: same statuses, same outputs bit for bit."""
 
 import sys
 from pathlib import Path
@@ -17,6 +19,11 @@ MODEL_IDS = [s.model_identifier for s in discover()]
 CI_CASES = {"CubeSatPlant": 400}
 """Cases per FMU in CI: the plant's cases cost about ten times an estimator's (a new plant builds its IGRF grid)."""
 CI_CASES_ESTIMATOR = 1000
+NATIVE_IDS = [m for m in MODEL_IDS if m.startswith("Estimator")]
+CI_CASES_NATIVE = 300
+"""Cases per native FMU in CI (about 2 s each: a native case costs a fraction of a Python one)."""
+CI_CASES_TWIN = 60
+"""Cases per estimator in CI for the native-against-Python comparison (the Python twin's cost: ~3 s)."""
 
 
 def _check(rep):
@@ -47,6 +54,57 @@ def test_fuzz_1000_cases_per_fmu(built_fmus, model_id):
     rep = fmu_fuzz.run(built_fmus[model_id], 1000)
     assert rep.cases == 1000
     _check(rep)
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("model_id", NATIVE_IDS)
+def test_fuzz_native(built_native_fmus, model_id):
+    rep = fmu_fuzz.run(built_native_fmus[model_id], CI_CASES_NATIVE)
+    assert rep.cases == CI_CASES_NATIVE
+    _check(rep)
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+@pytest.mark.parametrize("model_id", NATIVE_IDS)
+def test_fuzz_native_1000_cases(built_native_fmus, model_id):
+    rep = fmu_fuzz.run(built_native_fmus[model_id], 1000)
+    assert rep.cases == 1000
+    _check(rep)
+
+
+def _twins_alike(native_fmu, python_fmu, n):
+    """The same hostile cases on the native FMU and its Python twin: every call (initialisation, each
+    step) returns the same status and leaves the same Real outputs, bit for bit (NaN equal to NaN)."""
+    nat, py = fmu_fuzz.traces(native_fmu, 0, n), fmu_fuzz.traces(python_fmu, 0, n)
+    assert len(nat) == len(py) == n
+    kinds, differ, calls = {}, [], 0
+    for a, b in zip(nat, py):
+        assert a["what"] == b["what"]  # the same case was drawn
+        kinds[a["kind"]] = kinds.get(a["kind"], 0) + 1
+        calls += len(b["trace"])
+        if len(a["trace"]) != len(b["trace"]) or any(
+                x[:2] != y[:2] or not fmu_fuzz._same(x[2], y[2]) for x, y in zip(a["trace"], b["trace"])):
+            differ.append((a["case"], a["what"], next(
+                (x, y) for x, y in zip(a["trace"] + [None], b["trace"] + [None]) if x != y)))
+    print(f"{Path(native_fmu).stem}: {n} cases ({kinds}), {calls} calls compared, {len(differ)} differ")
+    assert not differ, differ[:3]
+    # the cases reached the gates and the refusals on both sides
+    statuses = {x[1] for t in nat for x in t["trace"]}
+    assert {"ok", "discard", "error"} <= statuses, statuses
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("model_id", NATIVE_IDS)
+def test_a_native_fmu_answers_hostile_cases_as_its_python_twin(built_fmus, built_native_fmus, model_id):
+    _twins_alike(built_native_fmus[model_id], built_fmus[model_id], CI_CASES_TWIN)
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+@pytest.mark.parametrize("model_id", NATIVE_IDS)
+def test_a_native_fmu_answers_1000_hostile_cases_as_its_python_twin(built_fmus, built_native_fmus, model_id):
+    _twins_alike(built_native_fmus[model_id], built_fmus[model_id], 1000)
 
 
 def test_the_fuzzer_reports_nan_behind_ok_a_crash_and_a_hang_with_their_case(tmp_path, monkeypatch):

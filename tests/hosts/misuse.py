@@ -12,6 +12,8 @@ state machine, as the FMUs' binary implements it (``documentation/host.md``):
 
 - a call not allowed in the current state, a bad argument or an unsupported function: fmi2Error,
   a log message naming the call, and nothing changes;
+- a bad ``fmi2Instantiate`` returns NULL with a log message (a resources folder elsewhere is a bad
+  argument only for an FMU that has resources: the native FMUs read none);
 - a legal ``fmi2DoStep``: fmi2OK or fmi2Discard (a refused step leaves the instance as it was);
 - ``fmi2GetStatus`` (and the Integer/String kinds): fmi2Discard, the status is never available;
   ``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` and ``fmi2GetBooleanStatus(fmi2Terminated)``: fmi2OK.
@@ -157,6 +159,13 @@ class Case:
                 args[2] = None
             c = r.fmi2Instantiate(*args)
             self.calls += 1
+            if k == 5 and not (Path(hx.unzipdir) / "resources").is_dir():
+                # an FMU with no resources (the native ones) reads nothing there: any local folder will do
+                if not c:
+                    self.failures.append(f"fmi2Instantiate with {label} (an FMU without resources) returned NULL")
+                else:
+                    r.fmi2FreeInstance(c)
+                return False
             if c:
                 self.failures.append(f"fmi2Instantiate with {label} returned an instance")
                 r.fmi2FreeInstance(c)

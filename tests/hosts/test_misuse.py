@@ -1,7 +1,8 @@
 """API misuse never corrupts the host: seeded random sequences of wrong calls (``misuse.py``), and
 "bad value reference, free, new instance, full run" repeated, each FMU in a child process so that a
 crash or a hang fails the test. The CI size is small (100 cases, five repetitions with 0.2 s runs);
-the ``slow`` version is the full size (1000 misuse cases per FMU; twenty repetitions with 10 s runs)."""
+the ``slow`` version is the full size (1000 misuse cases per FMU; twenty repetitions with 10 s runs). The
+native (C) estimator FMUs get the same, sized by their lower cost."""
 
 import json
 import subprocess
@@ -14,6 +15,7 @@ from orchestrator.build import discover
 
 HERE = Path(__file__).parent
 MODEL_IDS = [s.model_identifier for s in discover()]
+NATIVE_IDS = [m for m in MODEL_IDS if m.startswith("Estimator")]
 
 
 def _misuse(path, cases, seed, repeats, steps, timeout):
@@ -42,4 +44,19 @@ def test_api_misuse_gives_the_standard_statuses_and_leaves_the_host_healthy(buil
 def test_api_misuse_full_size(built_fmus, model_id):
     # a full run after each repetition: the 10 s of the default experiment
     _misuse(built_fmus[model_id], cases=1000, seed=1 + MODEL_IDS.index(model_id), repeats=20, steps=2000,
+            timeout=1800)
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("model_id", NATIVE_IDS)
+def test_api_misuse_native(built_native_fmus, model_id):
+    _misuse(built_native_fmus[model_id], cases=200, seed=3026 + NATIVE_IDS.index(model_id), repeats=5, steps=200,
+            timeout=300)
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+@pytest.mark.parametrize("model_id", NATIVE_IDS)
+def test_api_misuse_native_full_size(built_native_fmus, model_id):
+    _misuse(built_native_fmus[model_id], cases=1000, seed=1001 + NATIVE_IDS.index(model_id), repeats=20, steps=2000,
             timeout=1800)
