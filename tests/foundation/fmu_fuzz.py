@@ -240,6 +240,8 @@ def _case(fz: _Fmu, ctrl, i: int, trace: bool = False) -> dict:
         elif not _same(run.outputs(), prev):
             prob.append("step 0: a refused step changed the outputs")
         res["messages"] = sum(1 for s, _ in run.messages if s >= 3)
+        if trace:
+            res["repaired"] = False
         run.free()
         return res
     for k in range(N_STEPS):
@@ -291,6 +293,8 @@ def _case(fz: _Fmu, ctrl, i: int, trace: bool = False) -> dict:
             break
         prev = outs
     res["messages"] = sum(1 for s, _ in run.messages if s >= 3)
+    if trace:  # a repaired covariance (an eigen-decomposition) agrees between implementations to rounding only
+        res["repaired"] = any("repaired" in m for _, m in run.messages)
     run.free()
     return res
 

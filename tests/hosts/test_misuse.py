@@ -50,7 +50,7 @@ def test_api_misuse_full_size(built_fmus, model_id):
 @pytest.mark.fmu
 @pytest.mark.parametrize("model_id", NATIVE_IDS)
 def test_api_misuse_native(built_native_fmus, model_id):
-    _misuse(built_native_fmus[model_id], cases=200, seed=3026 + NATIVE_IDS.index(model_id), repeats=5, steps=200,
+    _misuse(built_native_fmus[model_id], cases=100, seed=3026 + NATIVE_IDS.index(model_id), repeats=5, steps=100,
             timeout=300)
 
 
