@@ -11,8 +11,10 @@ tool can swap one for the other. The archive carries:
 
 - ``modelDescription.xml``;
 - ``sources/``: the C files, the FMI 2.0 headers (from fmpy's ``c-code``), ``variables.h`` (the
-  variable table, generated from the model description) and ``presets.h`` (the filters' Table 2
-  presets, generated from ``estimator_src/tuning.py``, the one home of those numbers), and
+  variable table, generated from the model description), ``presets.h`` (the filters' Table 2
+  presets, generated from ``estimator_src/tuning.py``, the one home of those numbers), ``ranges.h``
+  (the longest step and the sensor gates of ``estimator_src/base.py``) and ``param_rules.h`` (the
+  parameters' valid ranges, read from the Python FMU's declarations), and
   ``buildDescription.xml`` (FMI 3.0 format, which fmpy reads for 2.0 too);
 - ``binaries/linux64/<ModelIdentifier>.so``, compiled here with the system's C compiler (``cc``),
   linked against libm only;
