@@ -49,9 +49,10 @@ def test_fuzz_finds_no_crash_hang_nan_with_ok_or_changed_state(built_fmus, model
 
 @pytest.mark.slow
 @pytest.mark.fmu
-@pytest.mark.parametrize("model_id", MODEL_IDS)
-def test_fuzz_1000_cases_per_fmu(built_fmus, model_id):
-    rep = fmu_fuzz.run(built_fmus[model_id], 1000)
+@pytest.mark.parametrize("fmu_id", MODEL_IDS + [f"native/{m}" for m in NATIVE_IDS])
+def test_fuzz_1000_cases_per_fmu(built_fmus, built_native_fmus, fmu_id):
+    impl, _, model_id = fmu_id.rpartition("/")
+    rep = fmu_fuzz.run((built_native_fmus if impl else built_fmus)[model_id], 1000)
     assert rep.cases == 1000
     _check(rep)
 
@@ -63,15 +64,6 @@ def test_fuzz_native(built_native_fmus, model_id):
     assert rep.cases == CI_CASES_NATIVE
     # over 200 cases the share of refused steps varies with the draw (0.47 for USQUESD, 0.53 over 1000)
     _check(rep, min_share=0.4)
-
-
-@pytest.mark.slow
-@pytest.mark.fmu
-@pytest.mark.parametrize("model_id", NATIVE_IDS)
-def test_fuzz_native_1000_cases(built_native_fmus, model_id):
-    rep = fmu_fuzz.run(built_native_fmus[model_id], 1000)
-    assert rep.cases == 1000
-    _check(rep)
 
 
 REPAIR_RTOL = 1e-9

@@ -40,10 +40,12 @@ def test_api_misuse_gives_the_standard_statuses_and_leaves_the_host_healthy(buil
 
 @pytest.mark.slow
 @pytest.mark.fmu
-@pytest.mark.parametrize("model_id", MODEL_IDS)
-def test_api_misuse_full_size(built_fmus, model_id):
+@pytest.mark.parametrize("fmu_id", MODEL_IDS + [f"native/{m}" for m in NATIVE_IDS])
+def test_api_misuse_full_size(built_fmus, built_native_fmus, fmu_id):
     # a full run after each repetition: the 10 s of the default experiment
-    _misuse(built_fmus[model_id], cases=1000, seed=1 + MODEL_IDS.index(model_id), repeats=20, steps=2000,
+    impl, _, model_id = fmu_id.rpartition("/")
+    seed = (1001 if impl else 1) + MODEL_IDS.index(model_id)
+    _misuse((built_native_fmus if impl else built_fmus)[model_id], cases=1000, seed=seed, repeats=20, steps=2000,
             timeout=1800)
 
 
@@ -52,11 +54,3 @@ def test_api_misuse_full_size(built_fmus, model_id):
 def test_api_misuse_native(built_native_fmus, model_id):
     _misuse(built_native_fmus[model_id], cases=100, seed=3026 + NATIVE_IDS.index(model_id), repeats=5, steps=100,
             timeout=300)
-
-
-@pytest.mark.slow
-@pytest.mark.fmu
-@pytest.mark.parametrize("model_id", NATIVE_IDS)
-def test_api_misuse_native_full_size(built_native_fmus, model_id):
-    _misuse(built_native_fmus[model_id], cases=1000, seed=1001 + NATIVE_IDS.index(model_id), repeats=20, steps=2000,
-            timeout=1800)
