@@ -217,14 +217,15 @@ class Case:
         if setting:
             for i in range(n):
                 buf[i] = {"Real": 0.0, "Integer": 1, "Boolean": 1, "String": b"x"}[type_]
-            v = picks[0][2] if picks and picks[0][1] else None
-            # a valid value (the start value): the call is judged on its reference and state alone
-            if v is not None and v.start is not None and type_ == "Real":
-                buf[0] = float(v.start)
-            elif v is not None and v.start is not None and type_ == "Integer":
-                buf[0] = int(float(v.start))
-            elif v is not None and v.start is not None and type_ == "Boolean":
-                buf[0] = int(str(v.start).lower() in ("true", "1"))
+                v = picks[i][2] if picks[i][1] else None
+                # a valid value (each variable's start value): the call is judged on its references and state
+                # alone, and a parameter set so never makes initialisation fail
+                if v is not None and v.start is not None and type_ == "Real":
+                    buf[i] = float(v.start)
+                elif v is not None and v.start is not None and type_ == "Integer":
+                    buf[i] = int(float(v.start))
+                elif v is not None and v.start is not None and type_ == "Boolean":
+                    buf[i] = int(str(v.start).lower() in ("true", "1"))
         null_values = n > 0 and rng.random() < 0.1
         st = getattr(r, fname)(self.c, None if null_array else _vrs(vrs), n, None if null_values else buf)
         good_state = self.in_state(SET_STATES if setting else GET_STATES)
