@@ -20,10 +20,10 @@ CI_CASES = {"CubeSatPlant": 400}
 """Cases per FMU in CI: the plant's cases cost about ten times an estimator's (a new plant builds its IGRF grid)."""
 CI_CASES_ESTIMATOR = 1000
 NATIVE_IDS = [m for m in MODEL_IDS if m.startswith("Estimator")]
-CI_CASES_NATIVE = 200
-"""Cases per native FMU in CI (about 2 s each: a native case costs a fraction of a Python one)."""
-CI_CASES_TWIN = 30
-"""Cases per estimator in CI for the native-against-Python comparison (about 3 s each, mostly the Python twin)."""
+CI_CASES_NATIVE = 400
+"""Cases per native FMU in CI (about 1 s each on an idle machine: a native case costs a fraction of a Python one)."""
+CI_CASES_TWIN = 60
+"""Cases per estimator in CI for the native-against-Python comparison (about 1.5 s each, mostly the Python twin)."""
 
 
 def _check(rep, min_share=0.5):
@@ -62,7 +62,7 @@ def test_fuzz_1000_cases_per_fmu(built_fmus, built_native_fmus, fmu_id):
 def test_fuzz_native(built_native_fmus, model_id):
     rep = fmu_fuzz.run(built_native_fmus[model_id], CI_CASES_NATIVE)
     assert rep.cases == CI_CASES_NATIVE
-    # over 200 cases the share of refused steps varies with the draw (0.47 for USQUESD, 0.53 over 1000)
+    # over 400 cases the share of refused steps varies with the draw (0.48 for USQUESD, 0.53 over 1000)
     _check(rep, min_share=0.4)
 
 
