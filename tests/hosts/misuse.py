@@ -12,6 +12,8 @@ state machine, as the FMUs' binary implements it (``documentation/host.md``):
 
 - a call not allowed in the current state, a bad argument or an unsupported function: fmi2Error,
   a log message naming the call, and nothing changes;
+- a bad ``fmi2Instantiate`` returns NULL with a log message (a resources folder elsewhere is a bad
+  argument only for an FMU that has resources: the native FMUs read none);
 - a legal ``fmi2DoStep``: fmi2OK or fmi2Discard (a refused step leaves the instance as it was);
 - ``fmi2GetStatus`` (and the Integer/String kinds): fmi2Discard, the status is never available;
   ``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` and ``fmi2GetBooleanStatus(fmi2Terminated)``: fmi2OK.
@@ -157,6 +159,13 @@ class Case:
                 args[2] = None
             c = r.fmi2Instantiate(*args)
             self.calls += 1
+            if k == 5 and not (Path(hx.unzipdir) / "resources").is_dir():
+                # an FMU with no resources (the native ones) reads nothing there: any local folder will do
+                if not c:
+                    self.failures.append(f"fmi2Instantiate with {label} (an FMU without resources) returned NULL")
+                else:
+                    r.fmi2FreeInstance(c)
+                return False
             if c:
                 self.failures.append(f"fmi2Instantiate with {label} returned an instance")
                 r.fmi2FreeInstance(c)
@@ -208,16 +217,14 @@ class Case:
         if setting:
             for i in range(n):
                 buf[i] = {"Real": 0.0, "Integer": 1, "Boolean": 1, "String": b"x"}[type_]
-            # valid values (the start values): the call is judged on its references and state alone
-            # (a parameter set out of its range would rightly fail fmi2ExitInitializationMode later)
-            for i, (_, ok, v) in enumerate(picks):
-                if not ok or v is None or v.start is None:
-                    continue
-                if type_ == "Real":
+                v = picks[i][2] if picks[i][1] else None
+                # a valid value (each variable's start value): the call is judged on its references and state
+                # alone, and a parameter set so never makes initialisation fail
+                if v is not None and v.start is not None and type_ == "Real":
                     buf[i] = float(v.start)
-                elif type_ == "Integer":
+                elif v is not None and v.start is not None and type_ == "Integer":
                     buf[i] = int(float(v.start))
-                elif type_ == "Boolean":
+                elif v is not None and v.start is not None and type_ == "Boolean":
                     buf[i] = int(str(v.start).lower() in ("true", "1"))
         null_values = n > 0 and rng.random() < 0.1
         st = getattr(r, fname)(self.c, None if null_array else _vrs(vrs), n, None if null_values else buf)
