@@ -225,6 +225,13 @@ def usquesd_fmu_step(r, state, lay, count, h, tol):
     return filter_fmu_end(r, st, bk, lay, status, 3)
 
 
+def gated_warning() -> str:
+    """The warning logged when a compiled step rejected a sensor sample beyond its physical range (the
+    native twins log the same text: ``orchestrator.native`` writes it into their ``ranges.h``)."""
+    return (f"a sensor sample beyond its physical range (gyro +-{GYRO_GATE:.3g} rad/s, magnetometer"
+            f" +-{MAGN_GATE:.3g} T per axis) was rejected")
+
+
 class EstimatorSlave(VectorSlave):
     """The estimator interface: inputs from the plant, outputs ``q_hat``/``omega_hat``.
 
@@ -356,8 +363,7 @@ class EstimatorSlave(VectorSlave):
             self.core.log_repairs()
             return None
         if status == FMU_GATED:
-            return (f"a sensor sample beyond its physical range (gyro +-{GYRO_GATE:.3g} rad/s, magnetometer"
-                    f" +-{MAGN_GATE:.3g} T per axis) was rejected")
+            return gated_warning()
         return None
 
     def snapshot(self):

@@ -26,7 +26,7 @@ CI_CASES_TWIN = 60
 """Cases per estimator in CI for the native-against-Python comparison (about 1.5 s each, mostly the Python twin)."""
 
 
-def _check(rep, min_share=0.5):
+def _check(rep, min_share=0.4):
     print(rep.line())
     assert rep.cases >= 1, rep.line()
     assert not rep.crashes, rep.crashes[:3]
@@ -34,7 +34,8 @@ def _check(rep, min_share=0.5):
     assert rep.nan_with_ok == 0, rep.failures[:5]
     assert not rep.failures, rep.failures[:5]
     # the cases did reach the checks: refused steps were compared with the control run (a case whose
-    # initialisation is refused tries one step only, so at least one refusal per two cases)
+    # initialisation is refused tries one step only; the share seen is 0.48-0.59 of the cases, the
+    # plant's 0.49-0.51 over 1000)
     assert rep.refused_steps > min_share * rep.cases
 
 
@@ -62,8 +63,7 @@ def test_fuzz_1000_cases_per_fmu(built_fmus, built_native_fmus, fmu_id):
 def test_fuzz_native(built_native_fmus, model_id):
     rep = fmu_fuzz.run(built_native_fmus[model_id], CI_CASES_NATIVE)
     assert rep.cases == CI_CASES_NATIVE
-    # over 400 cases the share of refused steps varies with the draw (0.48 for USQUESD, 0.53 over 1000)
-    _check(rep, min_share=0.4)
+    _check(rep)
 
 
 REPAIR_RTOL = 1e-9
