@@ -203,29 +203,19 @@ int ukf_measurement_update(UnscentedState *s, int m) {
         pzz[i][i] += s->r_diag[i];
         for (int j = i + 1; j < m; ++j) pzz[j][i] = pzz[i][j];
     }
-    /* Cholesky factor of Pzz in place (lower triangle), then K = Pxz Pzz^-1 row by row */
-    for (int j = 0; j < m; ++j) {
-        double acc = pzz[j][j];
-        for (int k = 0; k < j; ++k) acc -= pzz[j][k] * pzz[j][k];
-        if (!(acc > 0.0) || !isfinite(acc)) return 0;
-        const double d = sqrt(acc);
-        pzz[j][j] = d;
-        for (int i = j + 1; i < m; ++i) {
-            acc = pzz[i][j];
-            for (int k = 0; k < j; ++k) acc -= pzz[i][k] * pzz[j][k];
-            pzz[i][j] = acc / d;
-        }
-    }
+    /* K = Pxz Pzz^-1 row by row, through the lower Cholesky factor of Pzz */
+    double lz[6][N];
+    if (!chol_lower(pzz, lz, m)) return 0;
     for (int r = 0; r < N; ++r) {
         for (int i = 0; i < m; ++i) {
             double acc = pxz[r][i];
-            for (int j = 0; j < i; ++j) acc -= pzz[i][j] * gain[r][j];
-            gain[r][i] = acc / pzz[i][i];
+            for (int j = 0; j < i; ++j) acc -= lz[i][j] * gain[r][j];
+            gain[r][i] = acc / lz[i][i];
         }
         for (int i = m - 1; i >= 0; --i) {
             double acc = gain[r][i];
-            for (int j = i + 1; j < m; ++j) acc -= pzz[j][i] * gain[r][j];
-            gain[r][i] = acc / pzz[i][i];
+            for (int j = i + 1; j < m; ++j) acc -= lz[j][i] * gain[r][j];
+            gain[r][i] = acc / lz[i][i];
         }
     }
     for (int i = 0; i < N; ++i) {
