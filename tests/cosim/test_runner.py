@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmu_fixtures import build_swap_estimator
+from platform_key import compare, platform_key
 
 from orchestrator import ssp_pack
 from orchestrator.cli import main
@@ -170,17 +171,37 @@ def test_the_default_run_passes_with_a_64_mib_dev_shm(full_system, tmp_path):
     assert len(d) == 160_001 and d.summary["meta"]["stop_time_s"] == 800.0
 
 
+DIGESTS = DATA / "dynamic_seed7_4s_digests.json"
+SAMPLE_ROWS = slice(0, None, 40)
+
+
 def test_streamed_columns_equal_the_old_masters_recording(full_system, tmp_path):
-    """Every column of a two-process run streamed to disk, against digests of the same run made by
-    the master before the core was split (one process, whole recording in memory)."""
-    ref = json.loads((DATA / "dynamic_seed7_4s_digests.json").read_text())
+    """Every column of a two-process run streamed to disk, against a recording of the same run: sha256
+    digests of every column and the values of every 40th row. The recording was first made by the master
+    before the co-simulation core was split (one process, whole recording in memory); it is re-made with
+    ``LCT_RECORD_REFERENCE=1`` only for a platform change (``platform_key`` says why the last bits
+    depend on the CPU), with code whose output equals the previous recording on the previous platform.
+    Compared bit for bit on the recording's platform, to ``CROSS_PLATFORM_ATOL`` elsewhere."""
     plan, outcome = run_to_file(RunConfig(full_system.ssp("dynamic"), stop_time_s=4.0,
                                           overrides={"plant": {"seed": 7}}, workers=2), tmp_path / "r.parquet")
-    assert outcome.status == "ok" and outcome.rows == ref["rows"]
     d = RunData.load(tmp_path / "r.parquet")
+    cols = {c: np.ascontiguousarray(d.col(c)) for c in d.columns}
+    got = {c: hashlib.sha256(v.tobytes()).hexdigest()[:16] for c, v in cols.items()}
+    if os.environ.get("LCT_RECORD_REFERENCE"):
+        DIGESTS.write_text(json.dumps({
+            "what": "sha256 (first 16 hex digits) of every column, and every 40th row's values, of "
+                    "fmus/dynamic.ssp run for 4 s with plant.seed = 7 (two processes)",
+            "platform": platform_key(), "rows": outcome.rows, "columns": got,
+            "samples": {c: v[SAMPLE_ROWS].tolist() for c, v in cols.items()}}, indent=1) + "\n")
+        pytest.skip(f"recorded {DIGESTS.name} on {platform_key()}")
+    ref = json.loads(DIGESTS.read_text())
+    assert outcome.status == "ok" and outcome.rows == ref["rows"]
     assert d.columns == list(ref["columns"])
-    got = {c: hashlib.sha256(np.ascontiguousarray(d.col(c)).tobytes()).hexdigest()[:16] for c in d.columns}
-    assert got == ref["columns"]
+    problem = compare({c: np.array(v) for c, v in ref["samples"].items()},
+                      {c: v[SAMPLE_ROWS] for c, v in cols.items()}, ref["platform"])
+    assert problem is None, problem
+    if ref["platform"] == platform_key():
+        assert got == ref["columns"]
 
 
 # -- hostile archives and files -------------------------------------------------------------------------

@@ -6,7 +6,10 @@ convergence instances' diagnostics) at t = 0.5, 1.5, ..., 99.5 s (half-way betwe
 updates, where the estimators differ most from each other), recorded with the code before the
 study's data moved to ``data/paper/``. The test plans the study exactly as ``lctsim study
 --duration 100`` does (``orchestrator.study.plan``, the study system's SSP archives, every
-table), runs it, and requires every recorded value to be equal bit for bit.
+table), runs it, and requires every recorded value to be equal bit for bit on the platform the
+recording was made on (its OpenBLAS kernel set and package versions, kept in the file's metadata), and
+equal to ``platform_key.CROSS_PLATFORM_ATOL`` elsewhere (``platform_key`` says why the last bits
+depend on the CPU).
 
 Rewrite the recording only for a change meant to move the study's numbers:
 ``python tests/cosim/test_study_reference.py``.
@@ -14,11 +17,13 @@ Rewrite the recording only for a change meant to move the study's numbers:
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from platform_key import compare, largest_difference, platform_key
 
 pytestmark = pytest.mark.fmu
 
@@ -49,12 +54,15 @@ def study_columns(out_dir: Path) -> dict[str, np.ndarray]:
 def test_study_numbers_equal_the_recording(tmp_path, full_system):
     import pyarrow.parquet as pq
 
-    ref = pq.read_table(REFERENCE).to_pydict()
+    table = pq.read_table(REFERENCE)
+    recorded_on = json.loads(table.schema.metadata[b"platform"])
+    ref = table.to_pydict()
     got = study_columns(tmp_path)
     assert sorted(got) == sorted(ref)
-    differ = [c for c in ref if not np.array_equal(np.asarray(ref[c]), got[c])]
-    assert not differ, f"{len(differ)} columns differ from the recording, e.g. {differ[:3]}: " + \
-        f"max |diff| {max(np.max(np.abs(np.asarray(ref[c]) - got[c])) for c in differ):.3g}"
+    print(f"recorded on {recorded_on}; this platform {platform_key()}; "
+          f"largest |diff| {largest_difference(ref, got):.3g}")
+    problem = compare(ref, got, recorded_on)
+    assert problem is None, problem
 
 
 def _record() -> None:
@@ -66,7 +74,8 @@ def _record() -> None:
     with tempfile.TemporaryDirectory() as d:
         cols = study_columns(Path(d))
     REFERENCE.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.table(cols), REFERENCE, compression="zstd")
+    table = pa.table(cols).replace_schema_metadata({"platform": json.dumps(platform_key())})
+    pq.write_table(table, REFERENCE, compression="zstd")
     print(f"wrote {REFERENCE} ({len(cols)} columns, {REFERENCE.stat().st_size / 1e3:.0f} kB)")
 
 
