@@ -228,4 +228,8 @@ def build_all(force: bool = False, only: list[str] | None = None, echo=print) ->
     from orchestrator.native import build_native_all  # the C twins of the estimators, from the twins just built
 
     paths += build_native_all(force=force, only=only, echo=echo)
+    from orchestrator.cosim import native_loop  # the master's compiled inner loop
+
+    lib, rebuilt = native_loop.build(force=force)
+    echo(f"{'built  ' if rebuilt else 'up to date'} {lib.relative_to(ROOT)}")
     return paths

@@ -28,6 +28,7 @@ under way and the step index, so that a crash of the process itself can be named
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 
@@ -81,31 +82,35 @@ def run_group(plan: Plan, g: int, inst: dict[str, Instance], link, crumb) -> dic
 
     ``link``: ``rows_out(block)`` receives the recorded rows (``plan.group_columns(g)``), group 0's
     ``feed_out(block)`` the source values of each read point, another group's ``feed_in()``
-    returns the next such block (None: group 0 stopped).
+    returns the next such block (None: group 0 stopped). The steps themselves run in
+    ``loop.c`` (:mod:`.native_loop`) over the tables built here; it comes back at each event.
     """
-    base, t0_ticks, n_ticks, rec_period = plan.base, plan.t0_ticks, plan.n_ticks, plan.rec_period
+    from orchestrator.cosim import native_loop as nl
+
+    base, rec_period = plan.base, plan.rec_period
     src_real, src_int = plan.src_real, plan.src_int
     names = plan.groups[g]
     comps = [c for c in plan.components if c.name in names]
+    slot = {c.name: j for j, c in enumerate(comps)}
     index = {c.name: k for k, c in enumerate(plan.components)}
     sources = [c for c in comps if c.is_source]
     sinks = [c for c in comps if not c.is_source]
     feeding = g == 0 and len(plan.groups) > 1
     fed = g != 0
-
-    # Every array handed to C below is allocated once; its address is taken once
-    # (``.ctypes.data`` costs ~1 µs a call).
-    keep: list = []
+    keep: list = []      # every array whose address the loop holds
 
     def addr(a):
         keep.append(a)
-        return a.ctypes.data
+        return a.ctypes.data if a.size else 0
+
+    def fptr(fn):
+        return ctypes.cast(fn, ctypes.c_void_p).value
 
     n_real_src, n_int_src = len(src_real), len(src_int)
     scratch = np.zeros(max(n_real_src, 1))
     iscratch = np.zeros(max(n_int_src, 1), dtype=np.int32)
-    src_reads = []   # (instance, component, vr addr, n, value addr, int vr addr, n int, int value addr, crumb)
-    for src in sources:
+    srcs = (nl.SrcOp * max(len(sources), 1))()
+    for j, src in enumerate(sources):
         i = inst[src.name]
         real_vr = {v.name: v.vr for v in src.real_outputs}
         int_vr = {v.name: v.vr for v in src.int_outputs}
@@ -113,28 +118,29 @@ def run_group(plan: Plan, g: int, inst: dict[str, Instance], link, crumb) -> dic
         ik = [k for k, (c, _) in enumerate(src_int) if c == src.name]
         rvr = np.array([real_vr[src_real[k][1]] for k in rk], dtype=np.uint32)
         ivr = np.array([int_vr[src_int[k][1]] for k in ik], dtype=np.uint32)
-        src_reads.append((i, i.component, addr(rvr), len(rk), addr(scratch[rk[0]:]) if rk else 0,
-                          addr(ivr), len(ik), addr(iscratch[ik[0]:]) if ik else 0, crumb_code(index[src.name], 0)))
+        srcs[j] = nl.SrcOp(i.component, fptr(i.get_real), fptr(i.get_int), addr(rvr), len(rk),
+                           addr(scratch[rk[0]:]) if rk else 0, addr(ivr), len(ik), addr(iscratch[ik[0]:]) if ik else 0,
+                           crumb_code(index[src.name], 0), slot[src.name])
 
     columns = plan.group_columns(g)
     head = 1 + n_real_src + n_int_src if g == 0 else 0
     block = np.zeros((ROWS_PER_BLOCK, max(len(columns), 1)))
-    row_bytes = block.strides[0]
-    block_addr = addr(block)
-    sink_reads = []
+    recs = (nl.RecOp * max(len(sinks), 1))()
     col = head
-    for s in sinks:
+    for j, s in enumerate(sinks):
         i = inst[s.name]
-        sink_reads.append((i, i.component, addr(np.array([v.vr for v in s.real_outputs], dtype=np.uint32)),
-                           block_addr + col * 8, len(s.real_outputs), crumb_code(index[s.name], _GET_REAL)))
+        recs[j] = nl.RecOp(i.component, fptr(i.get_real),
+                           addr(np.array([v.vr for v in s.real_outputs], dtype=np.uint32)), len(s.real_outputs),
+                           col, crumb_code(index[s.name], _GET_REAL), slot[s.name])
         col += len(s.real_outputs)
     feed = np.zeros((FEED_PER_BLOCK, n_real_src + n_int_src))
 
     # Sink inputs: index arrays into the scratch rows, value arrays per sink.
     real_key = {k: j for j, k in enumerate(src_real)}
     int_key = {k: j for j, k in enumerate(src_int)}
-    sink_sets = {}
-    for s in sinks:
+    sets = (nl.SetOp * max(len(sinks), 1))()
+    set_index, set_arrays = {}, []
+    for j, s in enumerate(sinks):
         i = inst[s.name]
         rin, iin = [], []
         for se, sc, ee, ec in plan.connections:
@@ -143,20 +149,27 @@ def run_group(plan: Plan, g: int, inst: dict[str, Instance], link, crumb) -> dic
                 (rin if var.type == "Real" else iin).append(
                     (real_key[(se, sc)] if var.type == "Real" else int_key[(se, sc)], var.vr))
         rin.sort()  # by position in the scratch row (the set's value order follows it)
-        ridx = np.array([a for a, _ in rin], dtype=np.intp)
+        ridx = np.array([a for a, _ in rin], dtype=np.int64)
         ivals = np.zeros(len(iin), dtype=np.int32)
         rvr = np.array([b for _, b in rin], dtype=np.uint32)
         ivr = np.array([b for _, b in iin], dtype=np.uint32)
         if len(rin) and bool((np.diff(ridx) == 1).all()):
-            rvals = scratch[ridx[0]:ridx[-1] + 1]   # a view: the set reads the row itself
-            gather = None
+            rvals = scratch[ridx[0]:ridx[-1] + 1]   # a slice: the set reads the row itself
+            gather = 0
         else:
             rvals = np.zeros(len(rin))
-            gather = ridx
-        code = crumb_code(index[s.name], 0)
-        sink_sets[s.name] = (i, i.component, gather, rvals, addr(rvr), len(rin), addr(rvals) if len(rin) else 0,
-                             np.array([a for a, _ in iin], dtype=np.intp), ivals, addr(ivr), len(iin), addr(ivals),
-                             rvr, ivr, code)
+            gather = addr(ridx)
+        sets[j] = nl.SetOp(i.component, fptr(i.set_real), fptr(i.set_int), gather, len(rin), addr(rvr), addr(rvals),
+                           addr(np.array([a for a, _ in iin], dtype=np.int64)), len(iin), addr(ivr), addr(ivals),
+                           addr(np.zeros(max(n_int_src, 1), dtype=np.int32)), 0, crumb_code(index[s.name], 0),
+                           slot[s.name])
+        set_index[s.name] = j
+        set_arrays.append((i, rvr, rvals, ivr, ivals))
+    steps = (nl.StepOp * max(len(comps), 1))()
+    for j, c in enumerate(comps):
+        i = inst[c.name]
+        steps[j] = nl.StepOp(i.component, fptr(i.do_step), c.period * TICK_S, crumb_code(index[c.name], _DO_STEP),
+                             slot[c.name])
 
     # Schedule over one hyper-period of base steps. The read points are those of the whole
     # plan (a recording point or a point where any sink is due), so that every group reads the
@@ -165,44 +178,44 @@ def run_group(plan: Plan, g: int, inst: dict[str, Instance], link, crumb) -> dic
     for c in plan.components:
         hyper = math.lcm(hyper, c.period // base)
     all_sinks = [c for c in plan.components if not c.is_source]
-    phases = []
+    phases = (nl.Phase * hyper)()
     for k in range(hyper):
         tick = k * base
         record = tick % rec_period == 0
         read = record or any(tick % c.period == 0 for c in all_sinks)
         due = [c for c in comps if tick % c.period == 0]
-        phases.append((read, record, [sink_sets[c.name] for c in due if not c.is_source],
-                       [(inst[c.name], inst[c.name].component, c.period * TICK_S, crumb_code(index[c.name], _DO_STEP))
-                        for c in due]))
+        set_list = np.array([set_index[c.name] for c in due if not c.is_source], dtype=np.int64)
+        step_list = np.array([slot[c.name] for c in due], dtype=np.int64)
+        phases[k] = nl.Phase(read, record, len(set_list), len(step_list), addr(set_list), addr(step_list))
 
-    step_ns = {c.name: 0 for c in comps}
-    io_ns = {c.name: 0 for c in comps}
-    n_steps = {c.name: 0 for c in comps}
-    perf = time.perf_counter_ns
-    check_every = max(1, 1_000_000 // base)   # about once per simulated second
-    n_base = n_ticks // base
+    n = len(comps)
+    step_ns, io_ns, n_steps = (np.zeros(max(n, 1), dtype=np.int64) for _ in range(3))
+    if isinstance(crumb, np.ndarray):
+        crumb_addr = crumb.ctypes.data
+    else:                                   # a writable buffer (the stepping process's mmap)
+        crumb_c = (ctypes.c_int64 * 2).from_buffer(crumb)
+        crumb_addr = ctypes.addressof(crumb_c)
+    x = nl.Ctx(n_base=plan.n_ticks // base, hyper=hyper, base=base, t0_ticks=plan.t0_ticks,
+               check_every=max(1, 1_000_000 // base),   # about once per simulated second
+               fed=fed, feeding=feeding, head=head, tick_s=TICK_S, n_real_src=n_real_src, n_int_src=n_int_src,
+               scratch=addr(scratch), iscratch=addr(iscratch), block=addr(block), row_len=block.shape[1],
+               rows_per_block=ROWS_PER_BLOCK, feed=addr(feed), feed_rows=FEED_PER_BLOCK,
+               feed_len=n_real_src + n_int_src, fin=0, fin_n=0, fin_pos=0, srcs=ctypes.addressof(srcs),
+               nsrc=len(sources), recs=ctypes.addressof(recs), nrec=len(sinks), sets=ctypes.addressof(sets),
+               steps=ctypes.addressof(steps), phases=ctypes.addressof(phases), crumb=crumb_addr,
+               step_ns=addr(step_ns), io_ns=addr(io_ns), n_steps=addr(n_steps))
+    run_steps = nl.run_function()
+    px = ctypes.byref(x)
     rows_out, feed_out, feed_in, stop_requested = link.rows_out, link.feed_out, link.feed_in, link.stop_requested
-    brow = 0          # row within the block
-    frow = 0          # row within the feed block
-    fin, fin_n, fin_pos = None, 0, 0
-    # Integer inputs are sent only when they change (sample-and-hold: an FMU input keeps the
-    # value last set); ``adcs_count`` changes once per ADCS period.
-    int_sent = {c.name: None for c in sinks}
     result = {"stopped_at_row": None}
-    rows_done = 0
-    int_now = b""
-
-    def flush():
-        nonlocal brow
-        if brow:
-            rows_out(block[:brow])
-            brow = 0
+    fin = None
 
     def fail(i, call, st, t_s, variable=None):
         var = f" of {variable}" if variable else ""
-        flush()
+        if x.brow:
+            rows_out(block[:x.brow])
         if feeding:
-            feed_out(feed[:frow])
+            feed_out(feed[:x.frow])
         return CosimError(f"{i.label()}: {call}{var} returned {STATUS.get(st, st)} at t = {t_s:.6f} s; FMU log: "
                           f"{i.log_tail()}", i.name, call, variable, t_s)
 
@@ -215,107 +228,53 @@ def run_group(plan: Plan, g: int, inst: dict[str, Instance], link, crumb) -> dic
                 return next((n for n, var in plan.comp(i.name).inputs.items() if var.vr == vr), str(vr))
         return None
 
-    take = np.take
-    wall0 = perf()
-    for k in range(n_base + 1):
-        read, record, setters, steppers = phases[k % hyper]
-        t = (t0_ticks + k * base) * TICK_S
-        last = k == n_base
-        crumb[1] = k
-        if read or last:
-            if fed:
-                if fin_pos == fin_n:
-                    fin = feed_in()
-                    if fin is None:          # group 0 stopped before this point
-                        result["stopped_at_row"] = rows_done
-                        break
-                    fin_n, fin_pos = len(fin), 0
-                f = fin[fin_pos]
-                scratch[:n_real_src] = f[:n_real_src]
-                iscratch[:n_int_src] = f[n_real_src:]
-                fin_pos += 1
-            else:
-                for i, comp, rvr, nr, rbuf, ivr, ni, ibuf, code in src_reads:
-                    a = perf()
-                    if nr:
-                        crumb[0] = code + _GET_REAL
-                        st = i.get_real(comp, rvr, nr, rbuf)
-                        if st:
-                            raise fail(i, "fmi2GetReal", st, t)
-                    if ni:
-                        crumb[0] = code + _GET_INT
-                        st = i.get_int(comp, ivr, ni, ibuf)
-                        if st:
-                            raise fail(i, "fmi2GetInteger", st, t)
-                    io_ns[i.name] += perf() - a
-                if feeding:
-                    fr = feed[frow]
-                    fr[:n_real_src] = scratch[:n_real_src]
-                    fr[n_real_src:] = iscratch[:n_int_src]
-                    frow += 1
-                    if frow == FEED_PER_BLOCK:
-                        feed_out(feed)
-                        frow = 0
-            int_now = iscratch.tobytes()
-        if record or last:
-            r = block[brow]
-            if head:
-                r[0] = t
-                r[1:1 + n_real_src] = scratch[:n_real_src]
-                r[1 + n_real_src:head] = iscratch[:n_int_src]
-            off = brow * row_bytes
-            for i, comp, vra, a0, n, code in sink_reads:
-                a = perf()
-                crumb[0] = code
-                st = i.get_real(comp, vra, n, a0 + off)
-                io_ns[i.name] += perf() - a
-                if st:
-                    raise fail(i, "fmi2GetReal", st, t)
-            brow += 1
-            rows_done += 1
-            if brow == ROWS_PER_BLOCK:
-                rows_out(block)
-                brow = 0
-            if last:
+    def failure():
+        call, op, st, t = x.fail_call, x.fail_op, x.fail_status, x.fail_t
+        if call == _DO_STEP:
+            return fail(inst[comps[op].name], "fmi2DoStep", st, t)
+        if call in (_GET_REAL, _GET_INT) and op >= 0:
+            return fail(inst[sources[op].name], CALLS[call], st, t)
+        if call == _GET_REAL:
+            return fail(inst[sinks[-1 - op].name], "fmi2GetReal", st, t)
+        i, rvr, rvals, ivr, ivals = set_arrays[op]
+        if call == _SET_REAL:
+            return fail(i, "fmi2SetReal", st, t, find_bad_set(i, i.set_real, rvr, rvals))
+        return fail(i, "fmi2SetInteger", st, t, find_bad_set(i, i.set_int, ivr, ivals))
+
+    wall0 = time.perf_counter_ns()
+    while True:
+        ev = run_steps(px)
+        if ev == nl.EV_BLOCK_FULL:
+            rows_out(block)
+        elif ev == nl.EV_FEED_FULL:
+            feed_out(feed)
+        elif ev == nl.EV_FEED_NEED:
+            fin = feed_in()
+            if fin is None:          # group 0 stopped before this point
+                result["stopped_at_row"] = x.rows_done
                 break
-        for (i, comp, ridx, rvals, rvr, nr, rva, iidx, ivals, ivr, ni, iva, rvr_a, ivr_a,
-             code) in setters:
-            a = perf()
-            if ridx is not None:
-                take(scratch, ridx, out=rvals)
-            crumb[0] = code + _SET_REAL
-            st = i.set_real(comp, rvr, nr, rva)
-            if st:
-                raise fail(i, "fmi2SetReal", st, t, find_bad_set(i, i.set_real, rvr_a, rvals))
-            if ni and int_sent[i.name] != int_now:
-                take(iscratch, iidx, out=ivals)
-                crumb[0] = code + _SET_INT
-                st = i.set_int(comp, ivr, ni, iva)
-                if st:
-                    raise fail(i, "fmi2SetInteger", st, t, find_bad_set(i, i.set_int, ivr_a, ivals))
-                int_sent[i.name] = int_now
-            io_ns[i.name] += perf() - a
-        for i, comp, h, code in steppers:
-            a = perf()
-            crumb[0] = code
-            st = i.do_step(comp, t, h, 1)
-            step_ns[i.name] += perf() - a
-            n_steps[i.name] += 1
-            if st:
-                raise fail(i, "fmi2DoStep", st, t)
-        if k % check_every == 0 and not fed and stop_requested():
-            result["stopped_at_row"] = rows_done
+            fin = np.ascontiguousarray(fin, dtype=np.float64)
+            x.fin, x.fin_n, x.fin_pos = fin.ctypes.data, len(fin), 0
+        elif ev == nl.EV_CHECK:
+            if stop_requested():
+                result["stopped_at_row"] = x.rows_done
+                break
+        elif ev == nl.EV_FAIL:
+            raise failure()
+        else:
             break
     crumb[0] = 0
-    wall = (perf() - wall0) * 1e-9
-    flush()
-    if feeding and frow:
-        feed_out(feed[:frow])
+    wall = (time.perf_counter_ns() - wall0) * 1e-9
+    if x.brow:
+        rows_out(block[:x.brow])
+    if feeding and x.frow:
+        feed_out(feed[:x.frow])
     result.update({
-        "rows": rows_done,
+        "rows": x.rows_done,
         "wall_s": wall,
-        "components": {c.name: {"steps": n_steps[c.name], "period_s": c.period * TICK_S,
-                                "do_step_us": step_ns[c.name] / 1e3 / max(n_steps[c.name], 1),
-                                "get_set_us": io_ns[c.name] / 1e3 / max(n_steps[c.name], 1)} for c in comps},
+        "components": {c.name: {"steps": int(n_steps[j]), "period_s": c.period * TICK_S,
+                                "do_step_us": int(step_ns[j]) / 1e3 / max(int(n_steps[j]), 1),
+                                "get_set_us": int(io_ns[j]) / 1e3 / max(int(n_steps[j]), 1)}
+                       for j, c in enumerate(comps)},
     })
     return result
