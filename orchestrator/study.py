@@ -439,27 +439,35 @@ def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: i
             for f in as_completed(futs):
                 for name, r in f.result().items():
                     results.setdefault(name, r)
+            _combined_figures(results, out_dir, pool)
         bar.close()
-    _combined_figures(results, out_dir)
     return results
 
 
-def _combined_figures(results: dict, out_dir: Path) -> None:
+def _combined_figure(fig: str, json_paths: list[str | None], path: str) -> str:
+    """One figure that combines runs (Figure 9: nominal and dynamic; Figure 10: nominal), in a worker."""
     from orchestrator import plots
     from orchestrator.results import RunData
 
-    def load(name):
+    runs = [RunData.load(Path(p)) if p else None for p in json_paths]
+    return str(getattr(plots, fig)(*runs, Path(path)))
+
+
+def _combined_figures(results: dict, out_dir: Path, pool) -> None:
+    """Figures 9 and 10, each in a worker of ``pool`` (side by side)."""
+    def json_of(name):
         r = results.get(name)
         if not r or r.get("status") != "ok":
             return None
-        return RunData.load(Path(r["files"]["json"]))
+        return r["files"]["json"]
 
-    nom, dyn = load("convergence_nominal"), load("convergence_dynamic")
-    figs = {}
+    nom, dyn = json_of("convergence_nominal"), json_of("convergence_dynamic")
+    futs = {}
     if nom is not None or dyn is not None:
-        figs["fig9"] = str(plots.fig9(nom, dyn, out_dir / "figures" / "fig9.png"))
+        futs["fig9"] = pool.submit(_combined_figure, "fig9", [nom, dyn], str(out_dir / "figures" / "fig9.png"))
     if nom is not None:
-        figs["fig10"] = str(plots.fig10(nom, out_dir / "figures" / "fig10.png"))
+        futs["fig10"] = pool.submit(_combined_figure, "fig10", [nom], str(out_dir / "figures" / "fig10.png"))
+    figs = {k: f.result() for k, f in futs.items()}
     for name in ("convergence_nominal", "convergence_dynamic"):
         if name in results:
             results[name].setdefault("figures", {}).update(figs)
