@@ -414,6 +414,11 @@ def run_study(tasks: list[Task], out_dir: Path, window_s: float = 200.0, jobs: i
     ctx = mp.get_context(method)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")  # one BLAS thread per worker process
+    if method == "forkserver":
+        # the workers' modules imported once, in the fork server (not one FMU among them: the FMUs
+        # run in the stepping processes); every worker forked from it starts with them
+        ctx.set_forkserver_preload(["__main__", "orchestrator.study", "orchestrator.master", "orchestrator.metrics",
+                                    "orchestrator.results", "orchestrator.plots"])
     results: dict[str, dict] = {}
     total = sum(t.stop_time_s for t in tasks)
     with ctx.Manager() as manager:
