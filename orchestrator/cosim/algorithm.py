@@ -14,6 +14,11 @@ ticks and the loop advances by their greatest common divisor. At a communication
 This matches the estimators' step semantics: the inputs of a step from t are the sensor samples
 taken at t; an estimator corrects with them, then propagates to t + h.
 
+The steps 1-4 run in C (``loop.c``, through :mod:`.native_loop`), the loop's only home: this
+module builds the tables it walks (the FMUs' function pointers, value references, the buffers and
+the schedule's phases) and handles what it returns for: a full block of rows or of source values,
+the next fed block, the stop check, the end, a non-OK status.
+
 Processes. Group 0 holds the sources (and the sinks not dealt elsewhere); it sends the source
 values of every read point to the other groups, in blocks, through ``link``. Another group runs
 this same loop with its sources replaced by those blocks: sinks never feed back, so its FMUs
