@@ -11,11 +11,16 @@ writes ``benchmarks/results/bench_native.json``.
    The figures are CPU time of the process per step (this project's machine is shared: wall time
    per step changed by 3x from one minute to the next, CPU time much less); the wall time is
    written too. Target: native USQUE at most 1/4 of Python's.
+   Beside it, the host's floor: a null FMI call (``fmi2GetReal`` of no variable) through the same
+   prototype, and four of them (a step's calls) as a fraction of the Python twin's step; and the
+   same step called from C (``step_host.c``: dlopen, the same four calls, CPU time; the Python twin
+   with the environment ``lctsim runtime --link`` prints), native against Python.
 2. The full default study, ``lctsim study`` and ``lctsim study --native`` (``--no-build``), run
    ``--repeat`` times each in this run, alternating; the fastest of each and their ratio (target: at
    least 2x). The breakdown below reads the last run of each.
 3. Where each study's time goes, from its own timing files: per regime run, the co-simulation
-   loop split into the plant's FMI calls, the estimators' FMI calls and the master's own loop;
+   loop split into the plant's FMI calls, the estimators' FMI calls and the master's own loop
+   (``loop.c`` and the Python handling its returns);
    and what lies outside the loops (processes, loading and initialising the FMUs, writing the
    recordings, metrics, figures, the report) as the study's wall time minus the longer loop, with
    two of its parts measured apart: loading and initialising one regime's FMUs (a one-step run in a
@@ -145,8 +150,54 @@ def step_cost(fmu_path: str, n_steps: int, h: float = 0.005) -> dict:
     res["raw_wall_us"] = wall / n_steps * 1e6
     res["raw_get_set_us"] = io_only / n_steps * 1e6
     res["raw_do_step_us"] = res["raw_us"] - res["raw_get_set_us"]
+    # the host's floor: one FMI call that does nothing (fmi2GetReal of no variable) through the same
+    # prototype; a step is four calls (set Real, set Integer, doStep, get Real)
+    c = time.process_time()
+    for _ in range(n_steps):
+        get_real(comp, a_ovr, 0, a_out)
+    res["null_call_us"] = (time.process_time() - c) / n_steps * 1e6
     res["outputs_finite"] = bool(np.isfinite(out).all())
     return res
+
+
+def c_host_cost(fmu_path: str, n_steps: int, workdir: Path) -> dict:
+    """µs per step of one FMU called from C (``step_host.c``: the same calls as :func:`step_cost`'s raw
+    loop, no Python on the host side; a Python FMU gets the environment ``lctsim runtime`` prints)."""
+    import shutil
+    import zipfile
+
+    import fmpy
+    import numpy as np
+    from fmpy import read_model_description
+
+    from orchestrator.runtime import make_runtime
+
+    exe = workdir / "step_host"
+    if not exe.exists():
+        subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
+                        f"-I{Path(fmpy.__file__).parent / 'c-code'}", str(ROOT / "benchmarks" / "step_host.c"),
+                        "-ldl", "-o", str(exe)], check=True)
+    md = read_model_description(fmu_path)
+    ident = md.coSimulation.modelIdentifier
+    unzip = workdir / Path(fmu_path).stem
+    if unzip.exists():
+        shutil.rmtree(unzip)
+    with zipfile.ZipFile(fmu_path) as z:
+        z.extractall(unzip)
+    in_vrs, count_vr, rows = _inputs(md)
+    out_vrs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    inputs = workdir / "inputs.bin"
+    np.ascontiguousarray(rows, dtype="<f8").tofile(inputs)
+    env = {"HOME": os.environ.get("HOME", "/root")}
+    if Path(fmu_path).parent.name != "native":   # a Python FMU: its runtime environment
+        lines = make_runtime(workdir / "runtime", link=True, echo=lambda *_: None)
+        env.update(dict(line.removeprefix("export ").split("=", 1) for line in lines))
+    lib = unzip / "binaries" / "linux64" / f"{ident}.so"
+    out = subprocess.run([str(exe), str(lib), md.guid, (unzip / "resources").as_uri(), str(n_steps),
+                          str(min(2000, n_steps // 4)), str(inputs), str(count_vr), ",".join(map(str, in_vrs)),
+                          ",".join(map(str, out_vrs))], env=env, capture_output=True, text=True, check=True)
+    cpu, wall, io = map(float, out.stdout.split())
+    return {"c_host_us": cpu, "c_host_wall_us": wall, "c_host_get_set_us": io, "c_host_do_step_us": cpu - io}
 
 
 def _in_fresh_process(fn, *args):
@@ -258,6 +309,25 @@ def main(argv=None) -> int:
                                         "ratio_fmpy_api": round(r_api, 3), "ratio_raw": round(r_raw, 3)}
         print(f"  {ident:<24} {py['fmpy_api_us']:14.2f} µs {nat['fmpy_api_us']:5.2f} µs {r_api:6.3f}   "
               f"{py['raw_us']:18.2f} µs {nat['raw_us']:5.2f} µs {r_raw:6.3f}")
+    import tempfile
+
+    print("the host's floor: a null FMI call (fmi2GetReal of no variable) through the same ctypes prototype; "
+          "a step is 4 calls:")
+    print("  and the same step called from C (step_host.c, no Python on the host side), CPU time:")
+    print(f"  {'FMU':<24} {'null call':>9} {'4 calls / Python step':>22}   {'C host: Python':>14} {'native':>8} "
+          f"{'ratio':>6}  {'native doStep':>13}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for ident in native.MODELS:
+            r = result["per_step_us"][ident]
+            py_c = c_host_cost(str(FMU_DIR / f"{ident}.fmu"), args.steps, Path(tmp))
+            nat_c = c_host_cost(str(native.fmu_path(ident)), args.steps, Path(tmp))
+            null = r["native"]["null_call_us"]
+            r["floor_4_null_calls_over_python"] = round(4 * null / r["python"]["raw_us"], 3)
+            r["c_host"] = {"python": _rounded(py_c), "native": _rounded(nat_c),
+                           "ratio": round(nat_c["c_host_us"] / py_c["c_host_us"], 4)}
+            print(f"  {ident:<24} {null:6.3f} µs {r['floor_4_null_calls_over_python']:22.3f}   "
+                  f"{py_c['c_host_us']:11.2f} µs {nat_c['c_host_us']:5.2f} µs {r['c_host']['ratio']:6.3f}  "
+                  f"{nat_c['c_host_do_step_us']:10.2f} µs")
     u = result["per_step_us"]["EstimatorUsque"]
     print(f"  USQUE native/Python: {u['ratio_raw']:.3f} with the master's raw calls, {u['ratio_fmpy_api']:.3f} through "
           f"FMU2Slave's methods (target <= 0.25); native USQUE doStep alone {u['native']['raw_do_step_us']:.2f} µs "
