@@ -249,7 +249,30 @@ def where_time_goes(out: Path, study_wall_s: float, ssp: str) -> dict:
     return {"runs": runs, "study_wall_s": round(study_wall_s, 1),
             "outside_the_loops_s": round(study_wall_s - longest, 1),
             "recording_files_one_regime_s": round(recording_write_s(out, "dynamic"), 1),
-            "fmu_load_init_one_regime_s": round(_in_fresh_process(load_init_s, ssp), 1)}
+            "fmu_load_init_one_regime_s": round(_in_fresh_process(load_init_s, ssp), 1),
+            "metrics_and_figures_one_regime_s": round(_in_fresh_process(metrics_figures_s, str(out)), 1)}
+
+
+def metrics_and_figures_s(out: Path) -> float:
+    """Seconds to import the plots and draw one regime's figures (7 and 12) and compute its Table 4
+    again, from the files the study wrote, in a fresh process (as a study's worker does)."""
+    import tempfile
+
+    t0 = time.perf_counter()
+    from orchestrator import metrics, plots
+    from orchestrator.results import RunData
+
+    data = RunData.load(out / "runs" / "dynamic.json")
+    est = ["discretization", "extrapolation", "propagation", "usque", "usquesd"]
+    metrics.table4(data, est, 200.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        plots.fig_plant(data, "dynamic", Path(tmp) / "fig7.png", 7)
+        plots.fig_theta(data, "dynamic", Path(tmp) / "fig12.png", 12, est)
+    return time.perf_counter() - t0
+
+
+def metrics_figures_s(out: str) -> float:
+    return metrics_and_figures_s(Path(out))
 
 
 def recording_write_s(out: Path, regime: str) -> float:
@@ -363,7 +386,8 @@ def main(argv=None) -> int:
             print(f"    outside the loops (processes, FMU loading and initialisation, writing the recordings, "
                   f"metrics, figures, report): {w['outside_the_loops_s']} s, of which loading and initialising one "
                   f"regime's FMUs takes {w['fmu_load_init_one_regime_s']} s and writing its result files at most "
-                  f"{w['recording_files_one_regime_s']} s")
+                  f"{w['recording_files_one_regime_s']} s, its Table 4 and figures (imports included) "
+                  f"{w['metrics_and_figures_one_regime_s']} s")
         pc = result["study"]["per_component_us"]
         print("  per step inside the co-simulation, doStep + get/set (dynamic regime): " + ", ".join(
             f"{k} {pc['python']['dynamic'][k]:.1f} -> {v:.1f} µs" for k, v in pc["native"]["dynamic"].items()))
