@@ -41,4 +41,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_native.py
 
 clean:
-	rm -rf fmus/*.fmu fmus/*.ssp fmus/.build-state.json fmus/native results
+	rm -rf fmus/*.fmu fmus/*.ssp fmus/*.so fmus/.build-state.json fmus/native results
