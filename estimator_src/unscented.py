@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from estimator_src.base import update_taken
 from lct_common.attitude import (
     dp_mult_into,
     dp_to_dq_t,
@@ -24,6 +25,7 @@ from lct_common.attitude import (
     rotvec_step_into,
 )
 from lct_common.jit import njit
+from lct_common.kernel_status import FMU_REPAIRED
 
 N = 6
 """State dimension of both filters: [dp; beta] (USQUE) or [dp; omega] (USQUESD)."""
@@ -42,7 +44,7 @@ W_SIGMA[0] = LAMBDA / (N + LAMBDA)
 # 4 of its 6 columns.
 _BLOCKS = (("q_ref", 1, 4), ("x", 1, N), ("p", N, N), ("chi", N_SIGMA, N), ("qs", N_SIGMA, 4), ("s", 1, 5),
            ("cnt", 1, 3), ("l", N, N), ("tmp", N, N), ("q_hat", 1, 4), ("omega_hat", 1, 3), ("zs", N_SIGMA, 6),
-           ("wk", 20, 6), ("z", 1, 6), ("r_diag", 1, 6), ("v3", 1, 6), ("diag", 1, 6), ("par", 1, 6),
+           ("wk", 20, 6), ("z", 1, 6), ("r_diag", 1, 6), ("u", 1, 6), ("diag", 1, 6), ("par", 1, 6),
            ("flags", 1, 6), ("inertia", 1, 3))
 ST_COLS = N
 BLOCK = {}
@@ -52,13 +54,15 @@ for _name, _n, _m in _BLOCKS:
     _r += _n
 ST_ROWS = _r
 """Shape of a filter's state buffer: (ST_ROWS, ST_COLS)."""
-(R_QREF, R_X, R_P, R_CHI, R_QS, R_S, R_CNT, R_L, R_TMP, R_QHAT, R_WHAT, R_ZS, R_WK, R_Z, R_RD, R_V3, R_DIAG, R_PAR,
+(R_QREF, R_X, R_P, R_CHI, R_QS, R_S, R_CNT, R_L, R_TMP, R_QHAT, R_WHAT, R_ZS, R_WK, R_Z, R_RD, R_U, R_DIAG, R_PAR,
  R_FLAGS, R_INERTIA) = (BLOCK[name][0] for name, _, _ in _BLOCKS)
 # the scalar slots ``s``: have-sigma flag, dp_norm, repair and skipped-update counters, the repair count at
 # which the next warning is due; ``cnt``: the ADCS-update bookkeeping of estimator_src.base.EstimatorCore
 # (started flag, last adcs_count, number of updates)
 S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED, S_LOG_AT = range(5)
 C_STARTED, C_LAST_COUNT, C_N_UPDATES = range(3)  # the counter block of estimator_src.base.update_taken
+F_RESET = 0
+"""Slot of the reset flag in ``flags`` (both filters; the further slots are the model's)."""
 
 
 def state_views(st):
@@ -72,12 +76,13 @@ def state_views(st):
 
 @njit(inline="always")
 def kernel_views(st):
-    """``(q_ref, x, p, chi, qs, s, cnt, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags)``:
+    """``(q_ref, x, p, chi, qs, s, cnt, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags)``:
     the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing;
-    ``qs`` with all 6 columns, of which 4 are used)."""
+    ``qs`` with all 6 columns, of which 4 are used; ``u`` the input a model propagates with, which its
+    ``measure`` writes, :func:`unscented_step`)."""
     return (st[R_QREF], st[R_X], st[R_P:R_P + N], st[R_CHI:R_CHI + N_SIGMA], st[R_QS:R_QS + N_SIGMA], st[R_S],
             st[R_CNT], st[R_L:R_L + N], st[R_TMP:R_TMP + N], st[R_QHAT], st[R_WHAT], st[R_ZS:R_ZS + N_SIGMA],
-            st[R_WK:R_WK + 20], st[R_Z], st[R_RD], st[R_V3], st[R_DIAG], st[R_PAR], st[R_FLAGS])
+            st[R_WK:R_WK + 20], st[R_Z], st[R_RD], st[R_U], st[R_DIAG], st[R_PAR], st[R_FLAGS])
 
 
 SAVED_ROWS = np.array([[R_QREF, R_L], [R_QHAT, R_WHAT + 1], [R_DIAG, R_DIAG + 1]], dtype=np.int64)
@@ -346,10 +351,8 @@ class FilterState:
     (:func:`state_views`). The attributes the cores have always had (``q_ref``, ``x``, ``P``, ``chi``,
     ``qs``, ``s``, ``q_hat``, ``omega_hat``, ``diag``, ``last_count``, ``n_updates``, ``reset``)
     read the buffer; assigning one writes into it, so a compiled step always sees it.
-    ``_F_RESET``: the ``flags`` slot of the reset flag.
     """
 
-    _F_RESET = 0
     _N_DIAG = 6
 
     def restore_backup(self):
@@ -405,11 +408,11 @@ class FilterState:
 
     @property
     def reset(self):
-        return bool(self._v["flags"][self._F_RESET])
+        return bool(self._v["flags"][F_RESET])
 
     @reset.setter
     def reset(self, value):
-        self._v["flags"][self._F_RESET] = 1.0 if value else 0.0
+        self._v["flags"][F_RESET] = 1.0 if value else 0.0
 
     @property
     def n_repairs(self) -> int:
@@ -484,3 +487,62 @@ def reset_attitude(q_ref, q_hat, x, p, q_adcs, sigma_reset_att_sq):
     p[0, 0] = sigma_reset_att_sq
     p[1, 1] = sigma_reset_att_sq
     p[2, 2] = sigma_reset_att_sq
+
+
+@njit(inline="always")
+def unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, count, aux, fresh_sigma, on_update, measure,
+                   process_noise, propagate, outputs):
+    """One step from ``t`` to ``t + h`` of an unscented quaternion filter (Crassidis & Markley 2003) on its
+    state buffer ``st``, with the inputs sampled at ``t``: the engine both filters run, parameterised by
+    their model set the way filterpy's ``UnscentedKalmanFilter`` is by its ``fx``/``hx`` (each model
+    function is compiled and bound at compile time: the engine is inlined into each filter's step).
+
+    1. ADCS-update detection (``estimator_src.base.update_taken``) and the model's reset, after which the
+       sigma points are drawn afresh;
+    2. measurement update at ``t`` (:func:`measurement_update_ws`) on the sigma points propagated in the
+       previous step, or drawn afresh from ``(x, P)`` about ``q_ref`` after a reset or if ``fresh_sigma``;
+    3. fold and reset of the attitude error (:func:`fold_attitude_error`, paper Eq. 9, 24);
+    4. sigma points of ``P + Qbar_pre`` about ``q_hat`` (:func:`draw_sigma`), each propagated by the model;
+    5. their local errors, predicted moments plus ``Qbar_post``, the new reference and the output
+       attitude (:func:`close_prediction`); the model's outputs.
+
+    The model set:
+
+    - ``fresh_sigma``: True to draw the update's sigma points afresh at every step;
+    - ``on_update(st, q_adcs, aux)``: the reset at an ADCS update;
+    - ``measure(st, omega_gyro_L, b_magn_L, b_N) -> (m, status)``: the measurement model ``hx`` on the sigma
+      points' quaternions ``qs`` (and states ``chi``): the predicted measurements into ``zs[:, :m]``, the
+      measurement into ``z[:m]``, its diagonal noise into ``r_diag[:m]`` (``m = 0``: no update); the input
+      the model propagates with into ``u``; ``status`` ``FMU_GATED`` when a sample was rejected, else 0;
+    - ``process_noise(par, flags, h) -> (q_att_pre, q_rest_pre, q_att_post, q_rest_post)``: the
+      diagonal process noise added before the sigma points are drawn and to the predicted covariance;
+    - ``propagate(st, h, aux) -> status``: the process model ``fx``, each sigma point's quaternion
+      ``qs[k]`` and second state block ``chi[k, 3:]`` over ``h``;
+    - ``outputs(st)``: ``omega_hat`` and ``diag`` from the predicted state.
+
+    ``aux``: the model's further inputs (a tuple). Allocates nothing. Returns ``FMU_REPAIRED`` when a
+    covariance repair is due to be logged, else the models' status."""
+    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
+        on_update(st, q_adcs, aux)
+        st[R_S, S_HAVE_SIGMA] = 0.0
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
+        kernel_views(st))
+    # -- measurement update at t ------------------------------------------------------------------------------
+    if fresh_sigma or s[S_HAVE_SIGMA] == 0.0:
+        s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
+    m, status = measure(st, omega_gyro_L, b_magn_L, b_N)
+    if m == 0 or not measurement_update_ws(chi, x, p, zs[:, 0:m], z[0:m], r_diag[0:m], W_SIGMA, wk):
+        s[S_SKIPPED] += 1.0  # a rejected sample or a degenerate measurement: keep the prediction
+    # -- fold dp into the attitude, then reset dp (Eq. 9, 24) -------------------------------------------------
+    fold_attitude_error(x, s, q_ref, q_hat)
+    # -- sigma points of P + Qbar_pre about q_hat, each propagated by the model ----------------------------
+    q_att_pre, q_rest_pre, q_att_post, q_rest_post = process_noise(par, flags, h)
+    add_process_noise(p, q_att_pre, q_rest_pre)
+    s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
+    prop_status = propagate(st, h, aux)
+    if prop_status != 0:
+        status = prop_status
+    # -- predicted moments plus Qbar_post, the outputs at t + h ------------------------------------------------
+    close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_att_post, q_rest_post)
+    outputs(st)
+    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else status

@@ -63,32 +63,19 @@ import numpy as np
 
 from estimator_src.base import (
     FMU_GATED,
-    FMU_REPAIRED,
     GYRO_GATE,
     MAGN_GATE,
     EstimatorCore,
     in_range,
-    update_taken,
 )
 from estimator_src.tuning import CONSISTENT, DYNAMIC, UsqueTuning, usque_tuning
 from estimator_src.unscented import (
     N_SIGMA,
-    R_CNT,
-    R_FLAGS,
     S_DP_NORM,
-    S_HAVE_SIGMA,
-    S_LOG_AT,
-    S_REPAIRS,
-    S_SKIPPED,
-    W_SIGMA,
     FilterState,
-    add_process_noise,
-    close_prediction,
-    draw_sigma,
-    fold_attitude_error,
     kernel_views,
-    measurement_update_ws,
     reset_attitude,
+    unscented_step,
 )
 from lct_common.attitude import rotate_t, rotvec_step_t
 from lct_common.jit import njit
@@ -98,73 +85,73 @@ log = logging.getLogger(__name__)
 # slots of the parameters ``par`` in the state buffer
 P_SIGMA_V, P_SIGMA_U, P_SIGMA_MAGN, P_SR2 = range(4)
 """sigma_v, sigma_u, sigma_magn, sigma_reset_att^2."""
-F_RESET = 0
-"""Slot of the reset flag in ``flags``."""
 
 
-@njit
-def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
-    """One USQUE step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
-    slots), from the samples as the LCT delivers them: the ADCS-update detection and reset
-    (``estimator_src.base.update_taken``), then the filter. Afterwards ``q_hat``, ``omega_hat`` (body)
-    and ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing.
-    Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged, else ``FMU_GATED`` when a
-    sample was rejected, else 0."""
-    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
-        usque_on_update(st, q_adcs)
-    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
+@njit(inline="always")
+def usque_measure(st, omega_L, b_magn_L, b_N):
+    """USQUE's measurement model (``measure`` of ``estimator_src.unscented.unscented_step``), Eq. 12:
+    ``y_k = A(q_k) b_ref`` for each sigma point, the magnetometer sample in body axes
+    (``R_LCT<-B = diag(-1, -1, 1)``, Eq. 1), ``R = sigma_magn^2 I`` (Eq. 20). The gyro sample goes to ``u``
+    for the propagation. A sample beyond its sensor's range is rejected (``estimator_src.base.GYRO_GATE``,
+    ``MAGN_GATE``): a gyro sample by holding the previous step's corrected rate,
+    ``omega_L = R_LCT<-B omega_hat + beta``; a magnetometer sample (or reference field) by skipping the
+    update."""
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
-    sigma_v, sigma_u = par[P_SIGMA_V], par[P_SIGMA_U]
     status = 0
-    # a sample beyond its sensor's range is rejected (estimator_src.base.GYRO_GATE, MAGN_GATE): a gyro
-    # sample by holding the previous step's corrected rate, omega_L = R_LCT<-B omega_hat + beta; a
-    # magnetometer sample by skipping the measurement update
     if in_range(omega_L, GYRO_GATE):
-        g0, g1, g2 = omega_L[0], omega_L[1], omega_L[2]
+        u[0], u[1], u[2] = omega_L[0], omega_L[1], omega_L[2]
     else:
-        g0, g1, g2 = -omega_hat[0] + x[3], -omega_hat[1] + x[4], omega_hat[2] + x[5]
+        u[0], u[1], u[2] = -omega_hat[0] + x[3], -omega_hat[1] + x[4], omega_hat[2] + x[5]
         status = FMU_GATED
-    magn_ok = in_range(b_magn_L, MAGN_GATE) and in_range(b_N, MAGN_GATE)
-    if not magn_ok:
-        status = FMU_GATED
-    # the magnetometer sample in body axes, R_LCT<-B = diag(-1, -1, 1) (Eq. 1)
-    y_B = v3[0:3]
-    y_B[0] = -b_magn_L[0]
-    y_B[1] = -b_magn_L[1]
-    y_B[2] = b_magn_L[2]
-    # -- 1. measurement update at t (Eq. 12) ----------------------------------------------------
-    if s[S_HAVE_SIGMA] == 0.0:
-        s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
-    ys = zs[:, 0:3]
+    if not (in_range(b_magn_L, MAGN_GATE) and in_range(b_N, MAGN_GATE)):
+        return 0, FMU_GATED
     b0, b1, b2 = b_N[0], b_N[1], b_N[2]
     for k in range(N_SIGMA):
-        ys[k, 0], ys[k, 1], ys[k, 2] = rotate_t(qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3], b0, b1, b2)
+        zs[k, 0], zs[k, 1], zs[k, 2] = rotate_t(qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3], b0, b1, b2)
+    z[0] = -b_magn_L[0]
+    z[1] = -b_magn_L[1]
+    z[2] = b_magn_L[2]
     r2 = par[P_SIGMA_MAGN] * par[P_SIGMA_MAGN]
     r_diag[0] = r2
     r_diag[1] = r2
     r_diag[2] = r2
-    if not magn_ok or not measurement_update_ws(chi, x, p, ys, y_B, r_diag[0:3], W_SIGMA, wk):
-        s[S_SKIPPED] += 1.0  # a rejected sample or a degenerate measurement: keep the prediction
-    # -- 2. fold dp into the attitude, then reset dp (Eq. 9, 24) -------------------------------
-    fold_attitude_error(x, s, q_ref, q_hat)
-    # -- 3. sigma points of (x, P + Qbar) about q_hat (Eq. 19) ---------------------------------
+    return 3, status
+
+
+@njit(inline="always")
+def usque_process_noise(par, flags, h):
+    """``Qbar = h/2 blkdiag((sigma_v^2 - sigma_u^2 h^2 / 6) I3, sigma_u^2 I3)`` (Eq. 19), before the sigma
+    points are drawn and again after the propagation."""
+    sigma_v, sigma_u = par[P_SIGMA_V], par[P_SIGMA_U]
     q_att = 0.5 * h * (sigma_v * sigma_v - sigma_u * sigma_u * h * h / 6.0)
     q_bias = 0.5 * h * sigma_u * sigma_u
-    add_process_noise(p, q_att, q_bias)
-    s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
-    # -- 4. propagate each sigma point with its own bias ----------------------------------------
+    return q_att, q_bias, q_att, q_bias
+
+
+@njit(inline="always")
+def usque_propagate(st, h, aux):
+    """USQUE's process model: each sigma point's quaternion with its own bias,
+    ``q_k- = Omega_bar(R (omega_gyro - beta_k)) q_k`` (``R_LCT<-B = diag(-1, -1, 1)``, Eq. 1; the gyro
+    sample held over ``h``, the exact step), biases carried unchanged."""
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
+        kernel_views(st))
+    g0, g1, g2 = u[0], u[1], u[2]
     for k in range(N_SIGMA):
-        # omega_B = R_LCT<-B (omega_gyro - beta_k), R = diag(-1, -1, 1) (Eq. 1)
         qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = rotvec_step_t(-(g0 - chi[k, 3]), -(g1 - chi[k, 4]), g2 - chi[k, 5],
                                                                h, qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3])
-    # -- 5. predicted mean and covariance, plus Qbar again --------------------------------------
-    close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_att, q_bias)
-    # -- outputs: the bias-corrected rate in body axes, the diagnostics ---------------------------
-    omega_hat[0] = -(g0 - x[3])
-    omega_hat[1] = -(g1 - x[4])
-    omega_hat[2] = g2 - x[5]
+    return 0
+
+
+@njit(inline="always")
+def usque_outputs(st):
+    """``omega_hat``: the bias-corrected rate in body axes; ``diag`` (:func:`usque_diagnostics`)."""
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
+        kernel_views(st))
+    omega_hat[0] = -(u[0] - x[3])
+    omega_hat[1] = -(u[1] - x[4])
+    omega_hat[2] = u[2] - x[5]
     usque_diagnostics(x, p, s, diag)
-    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else status
 
 
 @njit
@@ -179,12 +166,23 @@ def usque_diagnostics(x, p, s, diag):
 
 
 @njit
-def usque_on_update(st, q_adcs):
+def usque_on_update(st, q_adcs, aux):
     """The reset at an ADCS update (module docstring) on the state buffer."""
-    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
     reset_attitude(q_ref, q_hat, x, p, q_adcs, par[P_SR2])
-    s[S_HAVE_SIGMA] = 0.0
+
+
+@njit
+def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
+    """One USQUE step (module docstring) on the state buffer ``st`` (``estimator_src.unscented`` slots),
+    from the samples as the LCT delivers them: the unscented engine
+    (``estimator_src.unscented.unscented_step``) with USQUE's model set. Afterwards ``q_hat``,
+    ``omega_hat`` (body) and ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at
+    ``t + h``. Allocates nothing. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged,
+    else ``FMU_GATED`` when a sample was rejected, else 0."""
+    return unscented_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count, (), False, usque_on_update, usque_measure,
+                          usque_process_noise, usque_propagate, usque_outputs)
 
 
 class Usque(FilterState, EstimatorCore):
@@ -200,7 +198,6 @@ class Usque(FilterState, EstimatorCore):
     one compiled call (:func:`usque_step`), and an FMU step one more (:func:`usque_fmu_step`).
     """
 
-    _F_RESET = F_RESET
     _NAME = "USQUE"
     _N_DIAG = 6
 

@@ -73,34 +73,21 @@ import numpy as np
 
 from estimator_src.base import (
     FMU_GATED,
-    FMU_REPAIRED,
     GYRO_GATE,
     MAGN_GATE,
     TORQUE_GATE,
     EstimatorCore,
     in_range,
-    update_taken,
 )
 from estimator_src.tuning import CONSISTENT, DYNAMIC, INERTIA_DEFAULT, UsquesdTuning, usquesd_tuning
 from estimator_src.unscented import (
     N_SIGMA,
-    R_CNT,
-    R_FLAGS,
     R_INERTIA,
     S_DP_NORM,
-    S_HAVE_SIGMA,
-    S_LOG_AT,
-    S_REPAIRS,
-    S_SKIPPED,
-    W_SIGMA,
     FilterState,
-    add_process_noise,
-    close_prediction,
-    draw_sigma,
-    fold_attitude_error,
     kernel_views,
-    measurement_update_ws,
     reset_attitude,
+    unscented_step,
 )
 from lct_common.attitude import rotate_t, rotvec_step_t
 from lct_common.jit import njit
@@ -110,20 +97,15 @@ log = logging.getLogger(__name__)
 # slots of the parameters ``par`` in the state buffer
 P_SIGMA_Q_DP, P_SIGMA_Q_OMEGA, P_SIGMA_GYRO, P_SIGMA_MAGN, P_SR2, P_SRO2 = range(6)
 """sigma_Q_dp, sigma_Q_omega, sigma_gyro, sigma_magn, sigma_reset_att^2, sigma_reset_omega^2."""
-F_RESET, F_RESET_RATE, F_HOLD_RATE = 0, 1, 2
-"""Slots of ``flags``: the reset, reset_rate and hold_rate flags (the inertia has its own row, ``inertia``)."""
+F_RESET_RATE, F_HOLD_RATE = 1, 2
+"""Slots of ``flags`` after the reset flag (``estimator_src.unscented.F_RESET``): the reset_rate and hold_rate
+flags (the inertia has its own row, ``inertia``)."""
 
 
 @njit
 def euler_rate_dot_t(w0, w1, w2, ix, iy, iz, m0, m1, m2):
     """Eq. 14 solved for the rate derivative (diagonal inertia), on components, as a 3-tuple."""
     return ((m0 - (iz - iy) * w2 * w1) / ix, (m1 - (ix - iz) * w0 * w2) / iy, (m2 - (iy - ix) * w1 * w0) / iz)
-
-
-@njit
-def euler_rate_dot(w, inertia, m, out):
-    """Eq. 14 solved for the rate derivative (diagonal inertia), written into ``out``."""
-    out[0], out[1], out[2] = euler_rate_dot_t(w[0], w[1], w[2], inertia[0], inertia[1], inertia[2], m[0], m[1], m[2])
 
 
 @njit
@@ -140,34 +122,16 @@ def rk4_rate_t(w0, w1, w2, ix, iy, iz, m0, m1, m2, h):
             w2 + k * (a2 + 2.0 * b2 + 2.0 * c2 + d2))
 
 
-@njit
-def rk4_rate(w, inertia, m, h, w_mid, w_end):
-    """One RK4 step of Eq. 14 from ``w`` over ``h`` (torque held): ``w_end``; and the midpoint
-    estimate ``w + h/2 w_dot(w)`` used to propagate the attitude: ``w_mid`` (:func:`rk4_rate_t`)."""
-    r = rk4_rate_t(w[0], w[1], w[2], inertia[0], inertia[1], inertia[2], m[0], m[1], m[2], h)
-    w_mid[0], w_mid[1], w_mid[2], w_end[0], w_end[1], w_end[2] = r
-
-
-@njit
-def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B):
-    """One USQUESD step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
-    slots), from the samples as the LCT delivers them (rotated to body axes here, R_LCT<-B =
-    diag(-1, -1, 1) being its own inverse, Eq. 1): the ADCS-update detection and reset
-    (``estimator_src.base.update_taken``), then the filter. Afterwards ``q_hat``, ``omega_hat`` (the
-    predicted rate) and ``diag`` (:func:`usquesd_diagnostics`) of ``st`` hold the outputs at ``t + h``.
-    Allocates nothing. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged, else
-    ``FMU_GATED`` when a sample was rejected, else 0."""
-    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
-        usquesd_on_update(st, q_adcs, omega_adcs)
-    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
+@njit(inline="always")
+def usquesd_measure(st, omega_gyro_L, b_magn_L, b_N):
+    """USQUESD's measurement model (``measure`` of ``estimator_src.unscented.unscented_step``), Eq. 15:
+    ``[omega_k; A(q_k) b_ref]`` for each sigma point against ``[R_B<-LCT omega_gyro; R_B<-LCT b_magn]``
+    (``R_LCT<-B = diag(-1, -1, 1)`` is its own inverse, Eq. 1), whitened by ``diag(1/sigma_gyro,
+    1/sigma_magn)`` so that ``R = I`` (Eq. 23). A sample beyond its sensor's range
+    (``estimator_src.base.GYRO_GATE``, ``MAGN_GATE``) is rejected: its three rows leave the measurement,
+    which then has the other sensor's rows only (or none)."""
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
-    inertia = st[R_INERTIA, 0:3]
-    sigma_q_dp, sigma_q_omega = par[P_SIGMA_Q_DP], par[P_SIGMA_Q_OMEGA]
-    hold_rate = flags[F_HOLD_RATE] != 0.0
-    # -- 1. measurement update at t, Eq. 15, whitened -----------------------------------------
-    # Unlike USQUE, the sigma points are drawn afresh from the predicted (x, P): the rate is
-    # measured directly, and its process noise added after the propagation must appear in Pyy.
-    s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
     ig = 1.0 / par[P_SIGMA_GYRO]
     im = 1.0 / par[P_SIGMA_MAGN]
     b0, b1, b2 = b_N[0], b_N[1], b_N[2]
@@ -178,7 +142,6 @@ def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, 
         zs[k, 3] = y0 * im
         zs[k, 4] = y1 * im
         zs[k, 5] = y2 * im
-    # z = [R_B<-LCT omega_gyro; R_B<-LCT b_magn], whitened
     z[0] = -omega_gyro_L[0] * ig
     z[1] = -omega_gyro_L[1] * ig
     z[2] = omega_gyro_L[2] * ig
@@ -187,37 +150,47 @@ def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, 
     z[5] = b_magn_L[2] * im
     for j in range(6):
         r_diag[j] = 1.0
-    # a sample beyond its sensor's range (estimator_src.base.GYRO_GATE, MAGN_GATE) is rejected: its three
-    # rows leave the measurement, which then has the other sensor's rows only (or is skipped)
     gyro_ok = in_range(omega_gyro_L, GYRO_GATE)
     magn_ok = in_range(b_magn_L, MAGN_GATE) and in_range(b_N, MAGN_GATE)
-    status = 0 if gyro_ok and magn_ok else FMU_GATED
     if gyro_ok and magn_ok:
-        updated = measurement_update_ws(chi, x, p, zs, z, r_diag, W_SIGMA, wk)
-    elif gyro_ok or magn_ok:
-        if not gyro_ok:  # the magnetometer rows into the first three columns
-            for k in range(N_SIGMA):
-                for j in range(3):
-                    zs[k, j] = zs[k, 3 + j]
+        return 6, 0
+    if not gyro_ok and not magn_ok:
+        return 0, FMU_GATED
+    if not gyro_ok:  # the magnetometer rows into the first three columns
+        for k in range(N_SIGMA):
             for j in range(3):
-                z[j] = z[3 + j]
-        updated = measurement_update_ws(chi, x, p, zs[:, 0:3], z[0:3], r_diag[0:3], W_SIGMA, wk)
-    else:
-        updated = False
-    if not updated:
-        s[S_SKIPPED] += 1.0
-    # -- 2. fold and reset dp ------------------------------------------------------------------
-    fold_attitude_error(x, s, q_ref, q_hat)
-    # -- 3. sigma points of P + Qbar, Qbar = Q / 2 (Eq. 22) --------------------------------------
-    # with a held rate the rate noise acts at the sample instants only (after the step); with the
-    # midpoint rate it acts during the step: half before the propagation, half after
+                zs[k, j] = zs[k, 3 + j]
+        for j in range(3):
+            z[j] = z[3 + j]
+    return 3, FMU_GATED
+
+
+@njit(inline="always")
+def usquesd_process_noise(par, flags, h):
+    """``Q = blkdiag(sigma_Q,dp^2 I, sigma_Q,omega^2 I)`` per step (Eq. 22), split as ``Qbar = Q / 2`` before
+    the sigma points are drawn and after the propagation; with a held rate the rate noise acts at the
+    sample instants only (after the step), with the midpoint rate during the step (half before, half
+    after)."""
+    sigma_q_dp, sigma_q_omega = par[P_SIGMA_Q_DP], par[P_SIGMA_Q_OMEGA]
     q_dp = 0.5 * sigma_q_dp * sigma_q_dp
-    q_om_post = sigma_q_omega * sigma_q_omega if hold_rate else 0.5 * sigma_q_omega * sigma_q_omega
+    q_om_post = sigma_q_omega * sigma_q_omega if flags[F_HOLD_RATE] != 0.0 else 0.5 * sigma_q_omega * sigma_q_omega
     q_om_pre = sigma_q_omega * sigma_q_omega - q_om_post
-    add_process_noise(p, q_dp, q_om_pre)
-    s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
-    # -- 4. propagate rate (Eq. 14) and attitude of every sigma point with its own rate --------
+    return q_dp, q_om_pre, q_dp, q_om_post
+
+
+@njit(inline="always")
+def usquesd_propagate(st, h, aux):
+    """USQUESD's process model: each sigma point's rate over ``h`` by one RK4 step of Eq. 14
+    (:func:`rk4_rate_t`, the torque ``aux[1]`` held), its quaternion with its own rate held over ``h`` (the
+    midpoint rate, or with ``hold_rate`` the rate at ``t``). A torque beyond ``estimator_src.base.TORQUE_GATE``
+    is rejected: the step is torque-free (returns ``FMU_GATED``)."""
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
+        kernel_views(st))
+    torque_B = aux[1]
+    inertia = st[R_INERTIA]
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
+    hold_rate = flags[F_HOLD_RATE] != 0.0
+    status = 0
     if in_range(torque_B, TORQUE_GATE):
         m0, m1, m2 = torque_B[0], torque_B[1], torque_B[2]
     else:  # a torque no actuator of the satellite can give is rejected: the step is torque-free
@@ -230,12 +203,17 @@ def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, 
             w0, w1, w2 = mid0, mid1, mid2
         qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3] = rotvec_step_t(w0, w1, w2, h, qs[k, 0], qs[k, 1], qs[k, 2], qs[k, 3])
         chi[k, 3], chi[k, 4], chi[k, 5] = e0, e1, e2
-    # -- 5. predicted moments plus Qbar ---------------------------------------------------------
-    close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_dp, q_om_post)
+    return status
+
+
+@njit(inline="always")
+def usquesd_outputs(st):
+    """``omega_hat``: the predicted rate at ``t + h``; ``diag`` (:func:`usquesd_diagnostics`)."""
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
+        kernel_views(st))
     for i in range(3):
         omega_hat[i] = x[3 + i]
     usquesd_diagnostics(x, p, s, diag)
-    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else status
 
 
 @njit
@@ -248,18 +226,32 @@ def usquesd_diagnostics(x, p, s, diag):
 
 
 @njit
-def usquesd_on_update(st, q_adcs, omega_adcs):
-    """The reset at an ADCS update (module docstring) on the state buffer."""
-    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags = (
+def usquesd_on_update(st, q_adcs, aux):
+    """The reset at an ADCS update (module docstring) on the state buffer; ``aux[0]``: ``omega_adcs``."""
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
     reset_attitude(q_ref, q_hat, x, p, q_adcs, par[P_SR2])
     if flags[F_RESET_RATE] != 0.0:
+        omega_adcs = aux[0]
         sro2 = par[P_SRO2]
         for i in range(3):
             x[3 + i] = omega_adcs[i]
             for j in range(3):
                 p[3 + i, 3 + j] = sro2 if i == j else 0.0
-    s[S_HAVE_SIGMA] = 0.0
+
+
+@njit
+def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B):
+    """One USQUESD step (module docstring) on the state buffer ``st`` (``estimator_src.unscented``
+    slots), from the samples as the LCT delivers them: the unscented engine
+    (``estimator_src.unscented.unscented_step``) with USQUESD's model set, its update's sigma points drawn
+    afresh. Afterwards ``q_hat``, ``omega_hat`` (the predicted rate) and ``diag``
+    (:func:`usquesd_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing. Returns
+    ``FMU_REPAIRED`` when a covariance repair is due to be logged, else ``FMU_GATED`` when a sample was
+    rejected, else 0."""
+    return unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, count, (omega_adcs, torque_B), True,
+                          usquesd_on_update, usquesd_measure, usquesd_process_noise, usquesd_propagate,
+                          usquesd_outputs)
 
 
 class Usquesd(FilterState, EstimatorCore):
@@ -276,7 +268,6 @@ class Usquesd(FilterState, EstimatorCore):
     one compiled call (:func:`usquesd_step`), and an FMU step one more (:func:`usquesd_fmu_step`).
     """
 
-    _F_RESET = F_RESET
     _NAME = "USQUESD"
     _N_DIAG = 3
 

@@ -103,7 +103,7 @@ def test_reset_sets_attitude_block_and_keeps_bias():
     bias_block = core.P[3:, 3:].copy()
     core.x[3:] = [1e-3, 2e-3, 3e-3]
     q = np.array([0.0, 0.6, 0.0, 0.8])
-    usque_on_update(core._st, q)  # the reset usque_step takes at an ADCS update
+    usque_on_update(core._st, q, ())  # the reset usque_step takes at an ADCS update
     np.testing.assert_array_equal(core.q_hat, q)
     np.testing.assert_array_equal(core.P[:3, :3], np.eye(3) * 1e-6)
     np.testing.assert_array_equal(core.P[:3, 3:], 0.0)

@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from estimator_src.synthetic import angle_errors, piecewise_rate_truth, rigid_body_truth, run_core, sensors
 from estimator_src.tuning import CONSISTENT, DYNAMIC, GYRO_SIGMA_SAMPLE, INERTIA_DEFAULT, MAGN_SIGMA, NOMINAL, PAPER
-from estimator_src.usquesd import Usquesd, euler_rate_dot, rk4_rate, usquesd_on_update
+from estimator_src.usquesd import Usquesd, euler_rate_dot_t, rk4_rate_t, usquesd_on_update
 
 DT = 0.005
 INERTIA = np.array(INERTIA_DEFAULT)
@@ -22,8 +22,7 @@ def test_euler_equations_match_the_vector_form():
     rng = np.random.default_rng(0)
     for _ in range(5):
         w, m = rng.normal(0, 0.3, 3), rng.normal(0, 1e-3, 3)
-        out = np.empty(3)
-        euler_rate_dot(w, INERTIA, m, out)
+        out = euler_rate_dot_t(*w, *INERTIA, *m)
         # I w_dot + w x (I w) = M  (Eq. 14 in vector form)
         np.testing.assert_allclose(out, np.linalg.solve(np.diag(INERTIA), m - np.cross(w, INERTIA * w)), rtol=1e-12)
 
@@ -33,9 +32,10 @@ def test_rk4_step_matches_an_accurate_integration():
 
     w0, m, h = np.array([0.22, 0.24, 0.24]), np.array([1e-4, -2e-4, 5e-5]), 0.005
     sol = solve_ivp(lambda t, w: (m - np.cross(w, INERTIA * w)) / INERTIA, (0, h), w0, rtol=1e-13, atol=1e-15)
-    w_mid, w_end = np.empty(3), np.empty(3)
-    rk4_rate(w0, INERTIA, m, h, w_mid, w_end)
-    np.testing.assert_allclose(w_end, sol.y[:, -1], atol=1e-13)
+    r = rk4_rate_t(*w0, *INERTIA, *m, h)
+    w_a = (m - np.cross(w0, INERTIA * w0)) / INERTIA
+    np.testing.assert_allclose(r[:3], w0 + 0.5 * h * w_a, rtol=1e-15)  # the midpoint estimate w + h/2 w_dot(w)
+    np.testing.assert_allclose(r[3:], sol.y[:, -1], atol=1e-13)
 
 
 def random_rates(n, w_max, seed):
@@ -97,7 +97,7 @@ def test_reset_keeps_rate_or_takes_omega_adcs():
         core.P[:] = np.eye(6) * 1e-4 + 1e-6
         core.x[3:] = [0.1, 0.2, 0.3]
         rate_block = core.P[3:, 3:].copy()
-        usquesd_on_update(core._st, q, np.array([0.01, 0.02, 0.03]))  # the reset usquesd_step takes
+        usquesd_on_update(core._st, q, (np.array([0.01, 0.02, 0.03]), np.zeros(3)))  # the reset usquesd_step takes
         np.testing.assert_array_equal(core.q_hat, q)
         np.testing.assert_array_equal(core.P[:3, :3], np.eye(3) * 1e-6)
         np.testing.assert_array_equal(core.P[:3, 3:], 0.0)
