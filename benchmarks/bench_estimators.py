@@ -24,6 +24,10 @@ simulated sensors' noise and 1 Hz ADCS updates):
   propagates it with its own bias and returns its local error about the propagated reference;
   ``hx`` is ``A(q) b_ref``; after the update ``dp`` is folded into the reference and reset. Its
   models are written in plain Python floats;
+- ``versus``: with ``--versus DIR`` (a copy of another version of the repository, e.g. ``git archive main |
+  tar -x -C DIR``), each filter's compiled step (``usque_step``/``usquesd_step``) of this tree and of DIR,
+  from Python and from a compiled loop, in fresh processes taken in turn (this tree, DIR, this tree, ...)
+  so that both see the same machine load; the best of each and their ratio (this tree / DIR);
 - ``numba``: time to import a filter module and make its first step in a fresh process with an
   empty numba cache (compilation) and again with the cache filled (cache load), and the first
   ``doStep`` of an FMU loaded in a fresh process (numba cache as earlier runs left it).
@@ -408,12 +412,107 @@ def time_fmu_first_step_fresh_process(path):
     return float(r.stdout.strip().splitlines()[-1])
 
 
+# -- this tree's filter steps beside another version's, in turns -------------------------------------------
+_VERSUS_SNIPPET = """
+import json, math, sys, time
+import numpy as np
+from estimator_src.synthetic import rigid_body_truth, sensors
+from estimator_src.tuning import CONSISTENT, GYRO_SIGMA_SAMPLE, MAGN_SIGMA, NOMINAL
+from estimator_src.usque import Usque, usque_step
+from estimator_src.usquesd import Usquesd, usquesd_step
+from lct_common.jit import njit
+
+n, repeat, dt = {n}, {repeat}, 0.005
+truth = rigid_body_truth(n * dt, dt, [0.22, 0.24, 0.24])
+s = sensors(truth, np.random.default_rng(0), sigma_gyro=GYRO_SIGMA_SAMPLE, sigma_magn=MAGN_SIGMA)
+g, m, b, qa, wa, tq = (np.ascontiguousarray(a[:n]) for a in (s.omega_gyro_L, s.b_magn_L, s.b_ref_N, s.q_adcs,
+                                                             s.omega_adcs, s.torque_B))
+c = s.adcs_count[:n].astype(np.int64)
+
+@njit(cache=False)
+def loop_usque(st, g, m, b, qa, c):
+    for k in range(g.shape[0]):
+        usque_step(st, dt, g[k], m[k], b[k], qa[k], c[k])
+
+@njit(cache=False)
+def loop_usquesd(st, g, m, b, qa, wa, c, tq):
+    for k in range(g.shape[0]):
+        usquesd_step(st, dt, g[k], m[k], b[k], qa[k], wa[k], c[k], tq[k])
+
+def best_of(make, run):
+    best = math.inf
+    for _ in range(repeat):
+        st = make()._st
+        t0 = time.perf_counter()
+        run(st)
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+def py_usque(st):
+    for k in range(n):
+        usque_step(st, dt, g[k], m[k], b[k], qa[k], int(c[k]))
+
+def py_usquesd(st):
+    for k in range(n):
+        usquesd_step(st, dt, g[k], m[k], b[k], qa[k], wa[k], int(c[k]), tq[k])
+
+mk_us = lambda: Usque(tuning=CONSISTENT, regime=NOMINAL)
+mk_sd = lambda: Usquesd(tuning=CONSISTENT, regime=NOMINAL)
+loop_usque(mk_us()._st, g[:2], m[:2], b[:2], qa[:2], c[:2])
+loop_usquesd(mk_sd()._st, g[:2], m[:2], b[:2], qa[:2], wa[:2], c[:2], tq[:2])
+out = {{"EstimatorUsque": {{"kernel": best_of(mk_us, py_usque),
+                            "kernel_compiled": best_of(mk_us, lambda st: loop_usque(st, g, m, b, qa, c))}},
+       "EstimatorUsquesd": {{"kernel": best_of(mk_sd, py_usquesd),
+                              "kernel_compiled": best_of(mk_sd, lambda st: loop_usquesd(st, g, m, b, qa, wa, c, tq))}}}}
+print(json.dumps(out), flush=True)
+"""
+
+
+def time_versus(other: Path, n: int, rounds: int = 4, repeat: int = 5):
+    """Each filter's compiled step of this tree and of ``other`` (see the module docstring), in fresh
+    processes taken in turn; ``{"this": ..., "other": ..., "ratio": this / other}`` of the best figures."""
+    best = {"this": {}, "other": {}}
+    for _ in range(rounds):
+        for label, root in (("this", ROOT), ("other", other)):
+            env = dict(os.environ, PYTHONPATH=str(root))
+            r = subprocess.run([sys.executable, "-c", _VERSUS_SNIPPET.format(n=n, repeat=repeat)], env=env,
+                               cwd=str(root), capture_output=True, text=True, check=True)
+            for name, figs in json.loads(r.stdout.strip().splitlines()[-1]).items():
+                for key, v in figs.items():
+                    d = best[label].setdefault(name, {})
+                    d[key] = min(d.get(key, math.inf), v)
+    best["ratio"] = {name: {key: v / best["other"][name][key] for key, v in figs.items()}
+                     for name, figs in best["this"].items()}
+    best["other_tree"] = str(other)
+    best["rounds"] = rounds
+    return best
+
+
+def print_versus(v):
+    print(f"  this tree beside {v['other_tree']} (best of {v['rounds']} alternating processes), us per step:")
+    for name, figs in v["this"].items():
+        for key, t in figs.items():
+            o, q = v["other"][name][key], v["ratio"][name][key]
+            print(f"    {name:18s} {key:16s} this {t * 1e6:7.3f}  other {o * 1e6:7.3f}  this/other {q:.3f}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--no-fmu", action="store_true", help="skip the FMU measurements")
+    ap.add_argument("--versus", type=Path, default=None,
+                    help="a copy of another version of the repository: time the filter steps beside it")
+    ap.add_argument("--versus-only", action="store_true", help="with --versus: only that comparison")
     args = ap.parse_args(argv)
     n = args.steps
+    if args.versus is not None and args.versus_only:
+        res = {"steps": n, "unit": "s per step", "versus": time_versus(args.versus.resolve(), n)}
+        print_versus(res["versus"])
+        out = RESULTS.with_name("bench_estimators_versus.json")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(res, indent=1))
+        print(f"written {out.relative_to(ROOT)}")
+        return res
     s = make_inputs(n)
     # warm the kernels (compile or load the cache) before timing
     for make in cores().values():
@@ -437,6 +536,8 @@ def main(argv=None):
                 res["fmu"][name], _ = time_fmu(paths[name], s, n)
                 res["fmu_first_step_fresh_process"][name] = time_fmu_first_step_fresh_process(paths[name])
     res["numba_first_call"] = time_numba_first_call()
+    if args.versus is not None:
+        res["versus"] = time_versus(args.versus.resolve(), n)
     us, sd, fp = res["core"]["EstimatorUsque"], res["core"]["EstimatorUsquesd"], res["filterpy_ukf"]
     py_side = max(v["python_side"] for v in res["fmu_python"].values())
     res["targets"] = {
@@ -475,6 +576,8 @@ def main(argv=None):
     if "fmu_first_step_fresh_process" in res:
         for name, v in res["fmu_first_step_fresh_process"].items():
             print(f"  FMU {name}: fresh process, load + instantiate + initialise + first doStep {v:.2f} s")
+    if "versus" in res:
+        print_versus(res["versus"])
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(res, indent=1))
     print(f"written {RESULTS.relative_to(ROOT)}")

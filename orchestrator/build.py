@@ -7,7 +7,10 @@ class name is the FMU's model identifier (docs/interface.md). Beside it, ``<Mode
 - its script (a module name unique in the project: ``<name>_fmu``),
 - the shared package ``lct_common`` (attitude maths, numba helper, FMI adapter),
 - the package the script belongs to (``plant_src`` or ``estimator_src``) without its ``fmu/``
-  folder and caches.
+  folder and caches,
+- what that package reads besides (:data:`READS`): the estimator FMUs carry ``plant_src`` and
+  ``data/paper/``, since the filters' tunings (``estimator_src.tuning``) are read from Table 2 and
+  the plant's parameter defaults.
 
 pythonfmu's builder packs the FMU (model description, resources, its Python runtime); then
 :func:`install_python_wrapper` puts the project's own FMI 2.0 binary (``orchestrator/wrapper/
@@ -45,6 +48,9 @@ SHARED = ("lct_common",)
 _IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "fmu", "native", "*.egg-info")
 """Left out of the bundled packages: the FMU scripts, caches, and the C sources of the native FMUs."""
 WRAPPER_SOURCE = ROOT / "orchestrator" / "wrapper" / "fmi2_python.c"
+READS = {"estimator_src": ("plant_src", "data/paper")}
+"""The packages and data folders a package reads at run time besides itself and ``lct_common``
+(bundled with its FMUs at the same place relative to the package as in the repository)."""
 
 
 @dataclass(frozen=True)
@@ -89,10 +95,11 @@ def discover(root: Path = ROOT) -> list[FmuSource]:
 
 def _stage(src: FmuSource, stage: Path) -> list[Path]:
     files = []
-    for name in (*SHARED, src.package):
-        dst = stage / name
-        shutil.copytree(ROOT / name, dst, ignore=_IGNORE)
-        files.append(dst)
+    for name in (*SHARED, src.package, *READS.get(src.package, ())):
+        shutil.copytree(ROOT / name, stage / name, ignore=_IGNORE)
+        top = stage / Path(name).parts[0]  # a project file keeps its name in the FMU's resources
+        if top not in files:
+            files.append(top)
     return files
 
 

@@ -17,14 +17,14 @@ Garbagnati, Rüddenklau, Schmidt, SSC25-RAVIII-06. Each file holds one table as 
 from __future__ import annotations
 
 import csv
-import math
 from functools import cache
-from pathlib import Path
 
 import tomllib
 
-DATA_DIR = Path(__file__).resolve().parent.parent / "data" / "paper"
-REGIMES = ("dynamic", "nominal")
+from estimator_src import tuning
+
+DATA_DIR = tuning.DATA_DIR
+REGIMES = tuning.REGIMES
 
 
 def _rows(name: str) -> list[dict[str, str]]:
@@ -32,19 +32,9 @@ def _rows(name: str) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-UNITS_SI = {"rad": 1.0, "rad/s": 1.0, "rad/s^(1/2)": 1.0, "rad/s^(3/2)": 1.0, "deg": math.pi / 180.0,
-            "deg/s": math.pi / 180.0, "deg/h": math.pi / 180.0 / 3600.0, "uT": 1e-6}
-"""Factor from each unit of ``table2.csv`` to SI."""
-
-
-@cache
-def table2() -> dict[str, dict[str, dict[str, float]]]:
-    """Table 2 in SI: ``{filter: {regime: {field: value}}}``, the fields named as the tunings' are."""
-    out: dict = {}
-    for r in _rows("table2.csv"):
-        for regime in (REGIMES if r["regime"] == "both" else (r["regime"],)):
-            out.setdefault(r["filter"], {}).setdefault(regime, {})[r["field"]] = float(r["value"]) * UNITS_SI[r["unit"]]
-    return out
+table2 = tuning.table2
+"""Table 2 in SI: ``{filter: {regime: {field: value}}}`` (read by ``estimator_src.tuning``, whose presets
+it is, and which the estimator FMUs carry)."""
 
 
 @cache

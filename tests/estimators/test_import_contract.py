@@ -1,5 +1,6 @@
-"""The import contract (pyproject.toml) keeps FMU knowledge out of the estimator cores: a core that
-imports the FMU layout of the adapter layer breaks it, as one that imports pythonfmu does."""
+"""The import contracts (pyproject.toml) keep FMU knowledge out of the estimator cores: a core that
+imports the FMU layout of the adapter layer breaks them, as one that imports pythonfmu does, or one that
+imports the plant's physics (the cores may read its parameter defaults only)."""
 
 import shutil
 import subprocess
@@ -15,7 +16,7 @@ BIN = Path(sys.executable).parent
 @pytest.fixture(scope="module")
 def project_copy(tmp_path_factory):
     dst = tmp_path_factory.mktemp("contract") / "proj"
-    shutil.copytree(ROOT, dst, ignore=shutil.ignore_patterns(".venv", "fmus", "results", ".git", "__pycache__",
+    shutil.copytree(ROOT, dst, ignore=shutil.ignore_patterns(".venv", ".tmp", "fmus", "results", ".git", "__pycache__",
                                                              "benchmarks", "tests", "docs"))
     return dst
 
@@ -28,6 +29,7 @@ def lint(dst):
 @pytest.mark.parametrize("module, line", [
     ("lct_common.estimator_fmu", "from lct_common.estimator_fmu import L_GYRO, fmu_layout\n"),
     ("lct_common.fmu_adapter", "from lct_common.fmu_adapter import QUAT_NORM_TOL\n"),
+    ("plant_src.dynamics", "from plant_src import dynamics  # noqa\n"),  # the plant's physics, not its parameters
 ])
 def test_a_core_that_knows_an_fmu_layout_breaks_the_contract(project_copy, module, line):
     core = project_copy / "estimator_src" / "usque.py"

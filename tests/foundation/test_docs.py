@@ -64,3 +64,19 @@ def test_no_file_points_outside_the_repository():
             continue
         hits += [f"{f}:{n}: {line.strip()}" for n, line in enumerate(text.splitlines(), 1) if OUTSIDE.search(line)]
     assert not hits, "\n".join(hits)
+
+
+def test_the_readme_types_no_result_and_names_the_reports_sections():
+    """The README's "Where the results differ" section points at the report's computed sections
+    instead of repeating results (which would go stale without notice): no degree, ratio or factor
+    figure in it, and every section it names in quotes is a heading the report writes."""
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    section = text.split("### Where the results differ from the paper", 1)[1].split("\n## ", 1)[0]
+    assert not re.search(r"\d\s*(°|×|x\b|%)", section.replace("2×", "")), section
+    report = (ROOT / "orchestrator" / "report.py").read_text()
+    named = [" ".join(n.split()) for n in re.findall(r'"([^"]+)"', section)]
+    assert len(named) == 3
+    for name in named:
+        assert f"## {name}" in report, name
