@@ -21,8 +21,6 @@ from lct_common.attitude import (
     dq_to_dp_t,
     normalize_into,
     quat_mult_t,
-    rotate_into,  # noqa: F401 - re-exported: the filters' rotation, A(q) v
-    rotvec_step_into,
 )
 from lct_common.jit import njit
 from lct_common.kernel_status import FMU_REPAIRED
@@ -36,7 +34,8 @@ A_GRP, F_GRP = 1.0, 4.0
 """Generalised Rodrigues parameters of the local error, paper Eq. 8: a = 1, f = 2 (a + 1)."""
 W_SIGMA = np.full(N_SIGMA, 0.5 / (N + LAMBDA))
 W_SIGMA[0] = LAMBDA / (N + LAMBDA)
-"""Sigma-point weights (the values of :func:`weights`), a compile-time constant in the kernels."""
+"""Sigma-point weights ``W_0 = lambda / (n + lambda)``, ``W_i = 1 / (2 (n + lambda))``, a compile-time
+constant in the kernels."""
 
 # -- the filters' state buffer: one C-contiguous float64 array of ST_COLS = N columns, these blocks of
 # rows. 2-D and full-width, so that a kernel takes every block as a C-contiguous slice, which costs
@@ -194,19 +193,6 @@ def repair_spd(p, floor_rel=1e-12, floor_abs=1e-30):
     symmetrize(p)
 
 
-def weights():
-    """The sigma-point weights ``W_0 = lambda / (n + lambda)``, ``W_i = 1 / (2 (n + lambda))`` (a copy of
-    :data:`W_SIGMA`)."""
-    return W_SIGMA.copy()
-
-
-@njit
-def unit(q):
-    """``q`` normalised in place (and returned)."""
-    normalize_into(q)
-    return q
-
-
 @njit
 def factor(p, scale, l_out, tmp):
     """``l_out = chol_lower(scale p)``, repairing ``p`` once if needed. Returns 1 if repaired."""
@@ -242,27 +228,11 @@ def draw_sigma(x, p, q_center, chi, qs, l_buf, tmp):
 
 
 @njit
-def propagate_quat(q, w_b, h):
-    """``Omega_bar(w_b) q`` for the rate ``w_b`` held over ``h``, as ``quat_from_rotvec(w_b h) (x) q``
-    (the same exact step, Crassidis & Markley 2003 Eq. 29-30, without a 4x4 matrix product)."""
-    out = np.empty(4)
-    rotvec_step_into(w_b, h, q, out)
-    return out
-
-
-@njit
-def measurement_update(chi, x, p, zs, z, r_diag, w):
+def measurement_update(chi, x, p, zs, z, r_diag, w, wk):
     """Unscented update of ``(x, p)`` in place with the sigma-point measurements ``zs`` (13 x m,
     m <= 6), the measurement ``z`` (m) and a diagonal noise ``r_diag`` (m):
-    ``K = Pxz Pzz^-1``, ``x += K (z - z_bar)``, ``P -= K Pzz K^T = K Pxz^T``.
-    Returns False (and changes nothing) if ``Pzz`` is not positive definite.
-    (Allocates its work space; the filters call :func:`measurement_update_ws`.)"""
-    return measurement_update_ws(chi, x, p, zs, z, r_diag, w, np.empty((20, 6)))
-
-
-@njit
-def measurement_update_ws(chi, x, p, zs, z, r_diag, w, wk):
-    """:func:`measurement_update` with its work space in ``wk`` (20 x 6): rows 0 and 1 ``z_bar`` and
+    ``K = Pxz Pzz^-1``, ``x += K (z - z_bar)``, ``P -= K Pzz K^T = K Pxz^T``. Returns False (and changes
+    nothing) if ``Pzz`` is not positive definite. Work space ``wk`` (20 x 6): rows 0 and 1 ``z_bar`` and
     ``dz``, rows 2-7 ``Pzz`` (factored in place), rows 8-13 ``Pxz``, rows 14-19 the gain."""
     m = z.shape[0]
     z_bar = wk[0]
@@ -499,7 +469,7 @@ def unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, count, aux, fresh
 
     1. ADCS-update detection (``estimator_src.base.update_taken``) and the model's reset, after which the
        sigma points are drawn afresh;
-    2. measurement update at ``t`` (:func:`measurement_update_ws`) on the sigma points propagated in the
+    2. measurement update at ``t`` (:func:`measurement_update`) on the sigma points propagated in the
        previous step, or drawn afresh from ``(x, P)`` about ``q_ref`` after a reset or if ``fresh_sigma``;
     3. fold and reset of the attitude error (:func:`fold_attitude_error`, paper Eq. 9, 24);
     4. sigma points of ``P + Qbar_pre`` about ``q_hat`` (:func:`draw_sigma`), each propagated by the model;
@@ -531,7 +501,7 @@ def unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, count, aux, fresh
     if fresh_sigma or s[S_HAVE_SIGMA] == 0.0:
         s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
     m, status = measure(st, omega_gyro_L, b_magn_L, b_N)
-    if m == 0 or not measurement_update_ws(chi, x, p, zs[:, 0:m], z[0:m], r_diag[0:m], W_SIGMA, wk):
+    if m == 0 or not measurement_update(chi, x, p, zs[:, 0:m], z[0:m], r_diag[0:m], W_SIGMA, wk):
         s[S_SKIPPED] += 1.0  # a rejected sample or a degenerate measurement: keep the prediction
     # -- fold dp into the attitude, then reset dp (Eq. 9, 24) -------------------------------------------------
     fold_attitude_error(x, s, q_ref, q_hat)

@@ -79,7 +79,7 @@ int estimator_check_inputs(const double *v, double h, char *msg, size_t n) {
  * 1.1 times the sensors' ranges of paper Table 1). */
 int in_range(const double *x, double gate) { return fabs(x[0]) <= gate && fabs(x[1]) <= gate && fabs(x[2]) <= gate; }
 
-/* The warning of a step that rejected a sample (EstimatorCore.fmu_status), after any other warning in msg:
+/* The warning of a step that rejected a sample (EstimatorSlave.step_warning, lct_common.estimator_fmu.gated_warning), after any other warning in msg:
  * the step is made, fmi2OK with a warning-level log message (FMI 2.0). */
 int gated_warning(char *msg, size_t n) {
     const size_t k = strlen(msg);

@@ -71,7 +71,7 @@ static void on_update(Extrapolation *s, const double *q_adcs, const double *omeg
         s->e.omega_hat[i] = (s->have_km1 != 0.0 && interval > 0.0) ? s->phi[i] / interval : omega_adcs[i];
 }
 
-/* extrapolation_advance: q_hat at t + h by the method (the paper's linear extrapolation, or the
+/* extrapolation.extrapolation_step after the update: q_hat at t + h by the method (the paper's linear extrapolation, or the
  * geodesic one with Crassidis & Markley 2003, Eq. 29-30); held until two updates. */
 static int advance(Extrapolation *s, double h, char *msg, size_t n) {
     s->elapsed += h;

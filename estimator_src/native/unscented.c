@@ -179,7 +179,7 @@ void ukf_predicted_moments(UnscentedState *s) {
         }
 }
 
-/* unscented.measurement_update_ws: Crassidis & Markley 2003 (paper Eq. 12, 15). */
+/* unscented.measurement_update: Crassidis & Markley 2003 (paper Eq. 12, 15). */
 int ukf_measurement_update(UnscentedState *s, int m) {
     double z_bar[6], dz[6], pzz[6][6], pxz[N][6], gain[N][6];
     for (int i = 0; i < m; ++i) {
@@ -234,7 +234,7 @@ int ukf_measurement_update(UnscentedState *s, int m) {
     return 1;
 }
 
-/* Paper Eq. 9 and 24 (usque_advance step 2). */
+/* unscented.fold_attitude_error: paper Eq. 9 and 24 (the fold and reset of unscented.unscented_step). */
 void ukf_fold(UnscentedState *s) {
     s->dp_norm = sqrt(s->x[0] * s->x[0] + s->x[1] * s->x[1] + s->x[2] * s->x[2]);
     ukf_output_attitude(s);

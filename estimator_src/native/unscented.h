@@ -1,6 +1,6 @@
 /*
- * The unscented engine both native filters share (the C twin of estimator_src/unscented.py and of
- * the common steps of estimator_src/usque.py and usquesd.py): sigma points, their propagation back
+ * The unscented engine both native filters share (the C twin of estimator_src/unscented.py, whose
+ * unscented_step runs each filter's model set): sigma points, their propagation back
  * to local errors, predicted moments, the measurement update, the fold of the local attitude error
  * into the attitude and its reset, the attitude part of an ADCS reset. The state is
  * x = [dp; second] (dp the local attitude error as generalised Rodrigues parameters about q_ref,

@@ -69,8 +69,9 @@ static int start(void *state, double *v, char *msg, size_t n) {
     return MODEL_OK;
 }
 
-/* usque_advance: one step (paper Eq. 8-12, 19-20; Crassidis & Markley 2003) from the samples
- * as the LCT delivers them. */
+/* usque.usque_step after the update: one step (paper Eq. 8-12, 19-20; Crassidis & Markley 2003) from
+ * the samples as the LCT delivers them: unscented.unscented_step with USQUE's models (usque.usque_measure,
+ * usque_process_noise, usque_propagate, usque_outputs). */
 static int advance(Usque *s, double h, const double *omega_L, const double *b_magn_L, const double *b_N) {
     UnscentedState *f = &s->f;
     const double sigma_v = s->sigma_v, sigma_u = s->sigma_u;

@@ -116,7 +116,9 @@ static void on_update(Usquesd *s, const double *q_adcs, const double *omega_adcs
         }
 }
 
-/* usquesd_advance: one step from the samples as the LCT delivers them (R_B<-LCT = diag(-1, -1, 1), Eq. 1). */
+/* usquesd.usquesd_step after the update: one step from the samples as the LCT delivers them (R_B<-LCT =
+ * diag(-1, -1, 1), Eq. 1): unscented.unscented_step with USQUESD's models (usquesd.usquesd_measure,
+ * usquesd_process_noise, usquesd_propagate, usquesd_outputs). */
 static int advance(Usquesd *s, double h, const double *omega_gyro_L, const double *b_magn_L, const double *b_N,
                    const double *torque_B) {
     UnscentedState *f = &s->f;

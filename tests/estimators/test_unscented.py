@@ -1,21 +1,19 @@
-"""The shared unscented kernels against numpy/scipy and against a linear Kalman update."""
+"""The shared unscented kernels against numpy/scipy, filterpy's sigma-point weights and a linear Kalman
+update."""
 
 import numpy as np
 
 from estimator_src.unscented import (
     LAMBDA,
     N_SIGMA,
+    W_SIGMA,
     N,
     chol_lower,
     chol_solve_right,
     measurement_update,
     predicted_moments,
-    propagate_quat,
     repair_spd,
-    rotate_into,
-    weights,
 )
-from lct_common.attitude import quat_normalize, quat_propagate, rotate
 
 
 def _spd(n, seed):
@@ -46,17 +44,15 @@ def test_repair_makes_an_indefinite_matrix_positive_definite():
     assert np.linalg.eigvalsh(p).min() > 0.0
 
 
-def test_weights_sum_to_one_and_rotate_propagate_agree_with_foundation():
-    w = weights()
-    assert abs(w.sum() - 1.0) < 1e-15
-    assert w[0] == LAMBDA / (N + LAMBDA) and N_SIGMA == 13
-    q = quat_normalize(np.array([0.1, -0.4, 0.3, 0.8]))
-    v = np.array([2e-5, -1e-5, 3e-5])
-    out = np.empty(3)
-    rotate_into(q, v, out)
-    np.testing.assert_allclose(out, rotate(q, v), rtol=1e-13)
-    wb = np.array([0.3, -0.2, 0.45])
-    np.testing.assert_allclose(propagate_quat(q.copy(), wb, 0.005), quat_propagate(q, wb, 0.005), atol=1e-15)
+def test_weights_are_the_julier_weights_of_filterpy():
+    """USQUE's lambda = 1 is Julier's kappa = 1 (Crassidis & Markley 2003): 13 points, the same weights."""
+    from filterpy.kalman import JulierSigmaPoints
+
+    pts = JulierSigmaPoints(N, kappa=LAMBDA)
+    assert N_SIGMA == pts.num_sigmas() == 13
+    np.testing.assert_allclose(W_SIGMA, pts.Wm, rtol=1e-15)
+    np.testing.assert_allclose(W_SIGMA, pts.Wc, rtol=1e-15)
+    assert abs(W_SIGMA.sum() - 1.0) < 1e-15
 
 
 def test_update_of_a_linear_measurement_equals_the_kalman_update():
@@ -68,7 +64,7 @@ def test_update_of_a_linear_measurement_equals_the_kalman_update():
     r = np.array([1e-3, 2e-3, 3e-3])
     lo = np.linalg.cholesky((N + LAMBDA) * p)
     chi = np.vstack([x, x + lo.T, x - lo.T])
-    w = weights()
+    w = W_SIGMA
     # the sigma points reproduce the mean and covariance
     x_chk, p_chk = np.empty(6), np.empty((6, 6))
     predicted_moments(chi, x_chk, p_chk, w)
@@ -77,7 +73,7 @@ def test_update_of_a_linear_measurement_equals_the_kalman_update():
     z = h @ x + rng.standard_normal(3) * 0.05
     zs = chi @ h.T
     xu, pu = x.copy(), p.copy()
-    assert measurement_update(chi, xu, pu, zs, z, r, w)
+    assert measurement_update(chi, xu, pu, zs, z, r, w, np.empty((20, 6)))
     s = h @ p @ h.T + np.diag(r)
     k = p @ h.T @ np.linalg.inv(s)
     np.testing.assert_allclose(xu, x + k @ (z - h @ x), rtol=1e-9, atol=1e-12)
