@@ -108,8 +108,8 @@ def time_kernels(s, n, repeat=3):
     for _ in range(repeat):
         st = Usque(tuning=CONSISTENT, regime=NOMINAL)._st
         t0 = time.perf_counter()
-        for g, m, b, qa, _wa, c, _tq in rows:
-            usque_step(st, DT, g, m, b, qa, c)
+        for g, m, b, qa, wa, c, tq in rows:
+            usque_step(st, DT, g, m, b, qa, wa, c, tq)
         best = min(best, (time.perf_counter() - t0) / n)
     out["EstimatorUsque"] = best
     best = math.inf
@@ -429,10 +429,15 @@ g, m, b, qa, wa, tq = (np.ascontiguousarray(a[:n]) for a in (s.omega_gyro_L, s.b
                                                              s.omega_adcs, s.torque_B))
 c = s.adcs_count[:n].astype(np.int64)
 
+full = usque_step.py_func.__code__.co_argcount == 9  # the interface's inputs (else without omega_adcs, torque)
+
 @njit(cache=False)
-def loop_usque(st, g, m, b, qa, c):
+def loop_usque(st, g, m, b, qa, wa, c, tq):
     for k in range(g.shape[0]):
-        usque_step(st, dt, g[k], m[k], b[k], qa[k], c[k])
+        if full:
+            usque_step(st, dt, g[k], m[k], b[k], qa[k], wa[k], c[k], tq[k])
+        else:
+            usque_step(st, dt, g[k], m[k], b[k], qa[k], c[k])
 
 @njit(cache=False)
 def loop_usquesd(st, g, m, b, qa, wa, c, tq):
@@ -449,8 +454,12 @@ def best_of(make, run):
     return best
 
 def py_usque(st):
-    for k in range(n):
-        usque_step(st, dt, g[k], m[k], b[k], qa[k], int(c[k]))
+    if full:
+        for k in range(n):
+            usque_step(st, dt, g[k], m[k], b[k], qa[k], wa[k], int(c[k]), tq[k])
+    else:
+        for k in range(n):
+            usque_step(st, dt, g[k], m[k], b[k], qa[k], int(c[k]))
 
 def py_usquesd(st):
     for k in range(n):
@@ -458,10 +467,10 @@ def py_usquesd(st):
 
 mk_us = lambda: Usque(tuning=CONSISTENT, regime=NOMINAL)
 mk_sd = lambda: Usquesd(tuning=CONSISTENT, regime=NOMINAL)
-loop_usque(mk_us()._st, g[:2], m[:2], b[:2], qa[:2], c[:2])
+loop_usque(mk_us()._st, g[:2], m[:2], b[:2], qa[:2], wa[:2], c[:2], tq[:2])
 loop_usquesd(mk_sd()._st, g[:2], m[:2], b[:2], qa[:2], wa[:2], c[:2], tq[:2])
 out = {{"EstimatorUsque": {{"kernel": best_of(mk_us, py_usque),
-                            "kernel_compiled": best_of(mk_us, lambda st: loop_usque(st, g, m, b, qa, c))}},
+                            "kernel_compiled": best_of(mk_us, lambda st: loop_usque(st, g, m, b, qa, wa, c, tq))}},
        "EstimatorUsquesd": {{"kernel": best_of(mk_sd, py_usquesd),
                               "kernel_compiled": best_of(mk_sd, lambda st: loop_usquesd(st, g, m, b, qa, wa, c, tq))}}}}
 print(json.dumps(out), flush=True)
@@ -476,7 +485,9 @@ def time_versus(other: Path, n: int, rounds: int = 4, repeat: int = 5):
         for label, root in (("this", ROOT), ("other", other)):
             env = dict(os.environ, PYTHONPATH=str(root))
             r = subprocess.run([sys.executable, "-c", _VERSUS_SNIPPET.format(n=n, repeat=repeat)], env=env,
-                               cwd=str(root), capture_output=True, text=True, check=True)
+                               cwd=str(root), capture_output=True, text=True)
+            if r.returncode != 0:
+                raise RuntimeError(f"the timing process in {root} failed:\n{r.stderr}")
             for name, figs in json.loads(r.stdout.strip().splitlines()[-1]).items():
                 for key, v in figs.items():
                     d = best[label].setdefault(name, {})

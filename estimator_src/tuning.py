@@ -129,8 +129,17 @@ SIGMA_TORQUE_UNMODELLED = tunings_data()["consistent"]["sigma_torque_unmodelled"
 """Unmodelled torque behind the consistent USQUESD rate process noise, N m."""
 
 
+class _Tuning:
+    def with_overrides(self, **kw):
+        """Replace the fields given with a non-negative value (negative = keep the preset)."""
+        unknown = set(kw) - {f.name for f in fields(self)}
+        if unknown:
+            raise ValueError(f"unknown tuning fields {sorted(unknown)}")
+        return replace(self, **{k: float(v) for k, v in kw.items() if v is not None and v >= 0.0})
+
+
 @dataclass(frozen=True)
-class UsqueTuning:
+class UsqueTuning(_Tuning):
     """USQUE numbers (SI). State order inside the filter: ``[dp; beta]`` (Eq. 10 lists ``[beta; dp]``)."""
 
     beta0: float  # initial gyro bias, each LCT axis, rad/s
@@ -141,13 +150,9 @@ class UsqueTuning:
     sigma_magn: float  # Eq. 20, T
     sigma_reset_att: float = SIGMA_RESET_ATT  # rad
 
-    def with_overrides(self, **kw) -> UsqueTuning:
-        """Replace the fields given with a non-negative value (negative = keep the preset)."""
-        return _override(self, kw)
-
 
 @dataclass(frozen=True)
-class UsquesdTuning:
+class UsquesdTuning(_Tuning):
     """USQUESD numbers (SI). State order inside the filter: ``[dp; omega]`` (Eq. 13 lists ``[omega; dp]``)."""
 
     omega0: float  # initial rate, each body axis, rad/s
@@ -159,18 +164,6 @@ class UsquesdTuning:
     sigma_magn: float  # Eq. 23, T
     sigma_reset_att: float = SIGMA_RESET_ATT  # rad
     sigma_reset_omega: float = tunings_data()["reset"]["sigma_reset_omega"]  # rad/s, with reset_rate only
-
-    def with_overrides(self, **kw) -> UsquesdTuning:
-        return _override(self, kw)
-
-
-def _override(obj, kw):
-    names = {f.name for f in fields(obj)}
-    unknown = set(kw) - names
-    if unknown:
-        raise ValueError(f"unknown tuning fields {sorted(unknown)}")
-    given = {k: float(v) for k, v in kw.items() if v is not None and v >= 0.0}
-    return replace(obj, **given)
 
 
 CONSISTENT_SENSORS = {

@@ -320,10 +320,16 @@ class FilterState:
     ``self._st`` is the buffer (``(ST_ROWS, ST_COLS)``), ``self._v`` its named views
     (:func:`state_views`). The attributes the cores have always had (``q_ref``, ``x``, ``P``, ``chi``,
     ``qs``, ``s``, ``q_hat``, ``omega_hat``, ``diag``, ``last_count``, ``n_updates``, ``reset``)
-    read the buffer; assigning one writes into it, so a compiled step always sees it.
+    read the buffer; assigning one writes into it, so a compiled step always sees it. A filter sets
+    ``_NAME``, ``_N_DIAG`` and ``_STEP`` (its compiled step).
     """
 
     _N_DIAG = 6
+
+    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
+        """``EstimatorCore.step`` in one compiled call, the filter's ``_STEP`` (its ``*_step``)."""
+        if self._STEP(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, int(adcs_count), torque_B):
+            self.log_repairs()
 
     def restore_backup(self):
         filter_restore(self._st, self._full[ST_ROWS:])
@@ -393,16 +399,14 @@ class FilterState:
         return float(self._v["s"][S_DP_NORM])
 
     def log_repairs(self):
-        """:meth:`_log_repairs` on the module logger of the filter (``_NAME``)."""
-        self._log_repairs(logging.getLogger(type(self).__module__), self._NAME)
-
-    def _log_repairs(self, log, what):
-        """Log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding."""
+        """Log the 1st, 10th, 100th, ... covariance repair on the filter module's logger: a persistent problem
+        shows without flooding."""
         s = self._v["s"]
         n = s[S_REPAIRS]
         if n > s[S_LOG_AT]:
             s[S_LOG_AT] = 10 ** math.ceil(math.log10(n + 0.5)) - 1
-            log.warning("%s covariance was not positive definite; repaired (%d so far)", what, int(n))
+            logging.getLogger(type(self).__module__).warning(
+                "%s covariance was not positive definite; repaired (%d so far)", self._NAME, int(n))
 
 
 @njit(inline="always")
@@ -460,40 +464,29 @@ def reset_attitude(q_ref, q_hat, x, p, q_adcs, sigma_reset_att_sq):
 
 
 @njit(inline="always")
-def unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, count, aux, fresh_sigma, on_update, measure,
-                   process_noise, propagate, outputs):
+def unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B, fresh_sigma, on_update,
+                   measure, process_noise, propagate, outputs):
     """One step from ``t`` to ``t + h`` of an unscented quaternion filter (Crassidis & Markley 2003) on its
-    state buffer ``st``, with the inputs sampled at ``t``: the engine both filters run, parameterised by
-    their model set the way filterpy's ``UnscentedKalmanFilter`` is by its ``fx``/``hx`` (each model
-    function is compiled and bound at compile time: the engine is inlined into each filter's step).
+    state buffer ``st``, inputs sampled at ``t``: the engine both filters run with their model set, as
+    filterpy's ``UnscentedKalmanFilter`` runs its ``fx``/``hx`` (the model functions are compiled and bound
+    when a filter's step, into which this is inlined, is compiled). The stages: an ADCS update
+    (``estimator_src.base.update_taken``) and the model's reset ``on_update(st, q_adcs, omega_adcs)``; the
+    measurement update at ``t`` (:func:`measurement_update`) on the sigma points propagated in the
+    previous step, or drawn afresh (:func:`draw_sigma`) after a reset or with ``fresh_sigma``; the fold and
+    reset of the attitude error (:func:`fold_attitude_error`); sigma points of ``P + Qbar_pre`` about
+    ``q_hat``, each propagated by the model; their local errors, moments plus ``Qbar_post`` and the new
+    reference (:func:`close_prediction`); the model's outputs.
 
-    1. ADCS-update detection (``estimator_src.base.update_taken``) and the model's reset, after which the
-       sigma points are drawn afresh;
-    2. measurement update at ``t`` (:func:`measurement_update`) on the sigma points propagated in the
-       previous step, or drawn afresh from ``(x, P)`` about ``q_ref`` after a reset or if ``fresh_sigma``;
-    3. fold and reset of the attitude error (:func:`fold_attitude_error`, paper Eq. 9, 24);
-    4. sigma points of ``P + Qbar_pre`` about ``q_hat`` (:func:`draw_sigma`), each propagated by the model;
-    5. their local errors, predicted moments plus ``Qbar_post``, the new reference and the output
-       attitude (:func:`close_prediction`); the model's outputs.
-
-    The model set:
-
-    - ``fresh_sigma``: True to draw the update's sigma points afresh at every step;
-    - ``on_update(st, q_adcs, aux)``: the reset at an ADCS update;
-    - ``measure(st, omega_gyro_L, b_magn_L, b_N) -> (m, status)``: the measurement model ``hx`` on the sigma
-      points' quaternions ``qs`` (and states ``chi``): the predicted measurements into ``zs[:, :m]``, the
-      measurement into ``z[:m]``, its diagonal noise into ``r_diag[:m]`` (``m = 0``: no update); the input
-      the model propagates with into ``u``; ``status`` ``FMU_GATED`` when a sample was rejected, else 0;
-    - ``process_noise(par, flags, h) -> (q_att_pre, q_rest_pre, q_att_post, q_rest_post)``: the
-      diagonal process noise added before the sigma points are drawn and to the predicted covariance;
-    - ``propagate(st, h, aux) -> status``: the process model ``fx``, each sigma point's quaternion
-      ``qs[k]`` and second state block ``chi[k, 3:]`` over ``h``;
-    - ``outputs(st)``: ``omega_hat`` and ``diag`` from the predicted state.
-
-    ``aux``: the model's further inputs (a tuple). Allocates nothing. Returns ``FMU_REPAIRED`` when a
-    covariance repair is due to be logged, else the models' status."""
+    The models: ``measure(st, omega_gyro_L, b_magn_L, b_N) -> (m, status)`` (``hx``) writes the sigma
+    points' predicted measurements ``zs[:, :m]``, the measurement ``z[:m]`` and its diagonal noise
+    ``r_diag[:m]`` (``m = 0``: no update) and the input it propagates with into ``u``;
+    ``process_noise(par, flags, h)`` gives ``(q_att_pre, q_rest_pre, q_att_post, q_rest_post)``;
+    ``propagate(st, h, torque_B) -> status`` (``fx``) moves each ``qs[k]`` and ``chi[k, 3:]`` over ``h``;
+    ``outputs(st)`` writes ``omega_hat`` and ``diag``. A model ignores the inputs it has no use for; a
+    status is ``FMU_GATED`` after a rejected sample, else 0. Allocates nothing. Returns ``FMU_REPAIRED`` when
+    a covariance repair is due to be logged, else the models' status."""
     if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
-        on_update(st, q_adcs, aux)
+        on_update(st, q_adcs, omega_adcs)
         st[R_S, S_HAVE_SIGMA] = 0.0
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
@@ -509,7 +502,7 @@ def unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, count, aux, fresh
     q_att_pre, q_rest_pre, q_att_post, q_rest_post = process_noise(par, flags, h)
     add_process_noise(p, q_att_pre, q_rest_pre)
     s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
-    prop_status = propagate(st, h, aux)
+    prop_status = propagate(st, h, torque_B)
     if prop_status != 0:
         status = prop_status
     # -- predicted moments plus Qbar_post, the outputs at t + h ------------------------------------------------

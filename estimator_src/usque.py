@@ -56,7 +56,6 @@ state or output is refused by the FMU step and undone (``estimator_src.unscented
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
@@ -79,8 +78,6 @@ from estimator_src.unscented import (
 )
 from lct_common.attitude import rotate_t, rotvec_step_t
 from lct_common.jit import njit
-
-log = logging.getLogger(__name__)
 
 # slots of the parameters ``par`` in the state buffer
 P_SIGMA_V, P_SIGMA_U, P_SIGMA_MAGN, P_SR2 = range(4)
@@ -130,7 +127,7 @@ def usque_process_noise(par, flags, h):
 
 
 @njit(inline="always")
-def usque_propagate(st, h, aux):
+def usque_propagate(st, h, torque_B):
     """USQUE's process model: each sigma point's quaternion with its own bias,
     ``q_k- = Omega_bar(R (omega_gyro - beta_k)) q_k`` (``R_LCT<-B = diag(-1, -1, 1)``, Eq. 1; the gyro
     sample held over ``h``, the exact step), biases carried unchanged."""
@@ -166,7 +163,7 @@ def usque_diagnostics(x, p, s, diag):
 
 
 @njit
-def usque_on_update(st, q_adcs, aux):
+def usque_on_update(st, q_adcs, omega_adcs):
     """The reset at an ADCS update (module docstring) on the state buffer."""
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
@@ -174,15 +171,16 @@ def usque_on_update(st, q_adcs, aux):
 
 
 @njit
-def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count):
+def usque_step(st, h, omega_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B):
     """One USQUE step (module docstring) on the state buffer ``st`` (``estimator_src.unscented`` slots),
     from the samples as the LCT delivers them: the unscented engine
     (``estimator_src.unscented.unscented_step``) with USQUE's model set. Afterwards ``q_hat``,
     ``omega_hat`` (body) and ``diag`` (:func:`usque_diagnostics`) of ``st`` hold the outputs at
-    ``t + h``. Allocates nothing. Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged,
-    else ``FMU_GATED`` when a sample was rejected, else 0."""
-    return unscented_step(st, h, omega_L, b_magn_L, b_N, q_adcs, count, (), False, usque_on_update, usque_measure,
-                          usque_process_noise, usque_propagate, usque_outputs)
+    ``t + h`` (``omega_adcs`` and ``torque_B``, the interface's, are not used). Allocates nothing.
+    Returns ``FMU_REPAIRED`` when a covariance repair is due to be logged, else ``FMU_GATED`` when a
+    sample was rejected, else 0."""
+    return unscented_step(st, h, omega_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B, False, usque_on_update,
+                          usque_measure, usque_process_noise, usque_propagate, usque_outputs)
 
 
 class Usque(FilterState, EstimatorCore):
@@ -199,7 +197,7 @@ class Usque(FilterState, EstimatorCore):
     """
 
     _NAME = "USQUE"
-    _N_DIAG = 6
+    _STEP = staticmethod(usque_step)
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), tuning: int = CONSISTENT,
                  regime: int = DYNAMIC, tun: UsqueTuning | None = None, beta0_L=None, **overrides):
@@ -215,21 +213,3 @@ class Usque(FilterState, EstimatorCore):
         self.P = np.diag([t.sigma_dp0**2] * 3 + [t.sigma_beta0**2] * 3)  # Eq. 17
         usque_diagnostics(self.x, self.P, self.s, self.diag)
 
-    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
-        """``EstimatorCore.step`` in one compiled call (:func:`usque_step`)."""
-        if usque_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, int(adcs_count)):
-            self._log_repairs(log, "USQUE")
-
-    # -- diagnostics ------------------------------------------------------------------------------
-    @property
-    def bias_hat(self) -> np.ndarray:
-        """Estimated gyro bias, rad/s, LCT frame (a copy)."""
-        return self.x[3:].copy()
-
-    @property
-    def sigma_att(self) -> float:
-        return math.sqrt(max(self.P[0, 0] + self.P[1, 1] + self.P[2, 2], 0.0))
-
-    @property
-    def sigma_bias(self) -> float:
-        return math.sqrt(max(self.P[3, 3] + self.P[4, 4] + self.P[5, 5], 0.0))

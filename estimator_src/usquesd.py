@@ -66,7 +66,6 @@ sigma point, to values that end in NaN.
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
@@ -91,8 +90,6 @@ from estimator_src.unscented import (
 )
 from lct_common.attitude import rotate_t, rotvec_step_t
 from lct_common.jit import njit
-
-log = logging.getLogger(__name__)
 
 # slots of the parameters ``par`` in the state buffer
 P_SIGMA_Q_DP, P_SIGMA_Q_OMEGA, P_SIGMA_GYRO, P_SIGMA_MAGN, P_SR2, P_SRO2 = range(6)
@@ -179,14 +176,13 @@ def usquesd_process_noise(par, flags, h):
 
 
 @njit(inline="always")
-def usquesd_propagate(st, h, aux):
+def usquesd_propagate(st, h, torque_B):
     """USQUESD's process model: each sigma point's rate over ``h`` by one RK4 step of Eq. 14
-    (:func:`rk4_rate_t`, the torque ``aux[1]`` held), its quaternion with its own rate held over ``h`` (the
+    (:func:`rk4_rate_t`, the torque ``torque_B`` held), its quaternion with its own rate held over ``h`` (the
     midpoint rate, or with ``hold_rate`` the rate at ``t``). A torque beyond ``estimator_src.base.TORQUE_GATE``
     is rejected: the step is torque-free (returns ``FMU_GATED``)."""
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
-    torque_B = aux[1]
     inertia = st[R_INERTIA]
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
     hold_rate = flags[F_HOLD_RATE] != 0.0
@@ -226,13 +222,12 @@ def usquesd_diagnostics(x, p, s, diag):
 
 
 @njit
-def usquesd_on_update(st, q_adcs, aux):
-    """The reset at an ADCS update (module docstring) on the state buffer; ``aux[0]``: ``omega_adcs``."""
+def usquesd_on_update(st, q_adcs, omega_adcs):
+    """The reset at an ADCS update (module docstring) on the state buffer."""
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
     reset_attitude(q_ref, q_hat, x, p, q_adcs, par[P_SR2])
     if flags[F_RESET_RATE] != 0.0:
-        omega_adcs = aux[0]
         sro2 = par[P_SRO2]
         for i in range(3):
             x[3 + i] = omega_adcs[i]
@@ -249,7 +244,7 @@ def usquesd_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, 
     (:func:`usquesd_diagnostics`) of ``st`` hold the outputs at ``t + h``. Allocates nothing. Returns
     ``FMU_REPAIRED`` when a covariance repair is due to be logged, else ``FMU_GATED`` when a sample was
     rejected, else 0."""
-    return unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, count, (omega_adcs, torque_B), True,
+    return unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B, True,
                           usquesd_on_update, usquesd_measure, usquesd_process_noise, usquesd_propagate,
                           usquesd_outputs)
 
@@ -270,6 +265,7 @@ class Usquesd(FilterState, EstimatorCore):
 
     _NAME = "USQUESD"
     _N_DIAG = 3
+    _STEP = staticmethod(usquesd_step)
 
     def __init__(self, reset: bool = True, q0=(0.0, 0.0, 0.0, 1.0), tuning: int = CONSISTENT,
                  regime: int = DYNAMIC, tun: UsquesdTuning | None = None, omega0_B=None,
@@ -315,15 +311,3 @@ class Usquesd(FilterState, EstimatorCore):
     def hold_rate(self, value):
         self._v["flags"][F_HOLD_RATE] = 1.0 if value else 0.0
 
-    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
-        """``EstimatorCore.step`` in one compiled call (:func:`usquesd_step`)."""
-        if usquesd_step(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, int(adcs_count), torque_B):
-            self._log_repairs(log, "USQUESD")
-
-    @property
-    def sigma_att(self) -> float:
-        return math.sqrt(max(self.P[0, 0] + self.P[1, 1] + self.P[2, 2], 0.0))
-
-    @property
-    def sigma_omega(self) -> float:
-        return math.sqrt(max(self.P[3, 3] + self.P[4, 4] + self.P[5, 5], 0.0))

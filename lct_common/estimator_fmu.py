@@ -202,27 +202,28 @@ def extrapolation_fmu_step(r, state, lay, count, h, tol):
     return simple_fmu_end(r, st, bk, lay, extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count))
 
 
-@njit
-def usque_fmu_step(r, state, lay, count, h, tol):
+@njit(inline="always")
+def filter_fmu_step(step, n_diag, r, state, lay, count, h, tol):
+    """A filter's FMU step with its compiled ``step`` (an FMU without a torque input hands it an empty
+    slice, which it does not read)."""
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
     filter_save(st, bk)
-    g, m, b, qa = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS]
-    return filter_fmu_end(r, st, bk, lay, usque_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4],
-                                                     count), 6)
+    g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], max(lay[L_TORQUE], 0)
+    status = step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
+                  r[tq:tq + 3 * (lay[L_TORQUE] >= 0)])
+    return filter_fmu_end(r, st, bk, lay, status, n_diag)
+
+
+@njit
+def usque_fmu_step(r, state, lay, count, h, tol):
+    return filter_fmu_step(usque_step, 6, r, state, lay, count, h, tol)
 
 
 @njit
 def usquesd_fmu_step(r, state, lay, count, h, tol):
-    if not fmu_inputs_ok(r, lay, h, tol):
-        return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
-    filter_save(st, bk)
-    g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], lay[L_TORQUE]
-    status = usquesd_step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
-                          r[tq:tq + 3])
-    return filter_fmu_end(r, st, bk, lay, status, 3)
+    return filter_fmu_step(usquesd_step, 3, r, state, lay, count, h, tol)
 
 
 def gated_warning() -> str:

@@ -286,7 +286,7 @@ double ukf_sigma_block(const UnscentedState *s, int block) {
     return sqrt(0.0 > tr ? 0.0 : tr);
 }
 
-/* FilterState._log_repairs, for the repairs of P (Crassidis & Markley 2003): the 1st, 10th, 100th, ... repair, so a persistent problem shows without flooding. */
+/* FilterState.log_repairs, for the repairs of P (Crassidis & Markley 2003): the 1st, 10th, 100th, ... repair, so a persistent problem shows without flooding. */
 int ukf_repair_warning(UnscentedState *s, const char *what, char *msg, unsigned long n) {
     const double count = s->repairs;
     if (!(count > s->log_at)) return 0;

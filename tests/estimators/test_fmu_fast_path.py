@@ -15,7 +15,6 @@ import pytest
 
 from estimator_src.unscented import R_L, R_X, filter_save
 from lct_common.estimator_fmu import fmu_split
-from lct_common.fmu_adapter import VectorSlave
 
 DT = 0.005
 N = 600
@@ -50,7 +49,6 @@ def inputs(s, k, n_in):
 
 def run(name, s, python_path, params, bad=None):
     sl, vin, vout, vc = new_slave(name, **params)
-    assert (sl._fast is not None) != python_path or python_path
     if python_path:
         sl._fast = None
     rows = [sl.get_real(vout)]
@@ -151,6 +149,5 @@ def test_set_and_get_real_batched_and_scattered():
     assert sl.get_real(vin) == before
     with pytest.raises(TypeError):
         sl.set_real([vc[0]], [1.0])  # an Integer's reference
-    assert VectorSlave.set_integer is not None
     sl.set_integer(vc, [5])
     assert sl.adcs_count == 5

@@ -72,7 +72,7 @@ def _bias_run(tuning, T=400.0, seed=5):
         assert np.isfinite(core.q_hat).all() and np.isfinite(core.P).all()
         if (k + 1) % every == 0:
             err.append(angle_errors(truth.q[k + 1:k + 2], core.q_hat[None])[0])
-            rel.append(np.linalg.norm(core.bias_hat - bias) / np.linalg.norm(bias))
+            rel.append(np.linalg.norm(core.x[3:] - bias) / np.linalg.norm(bias))
             min_eig = min(min_eig, np.linalg.eigvalsh(core.P).min())
     return np.degrees(err), np.array(rel), min_eig, core
 
@@ -103,7 +103,7 @@ def test_reset_sets_attitude_block_and_keeps_bias():
     bias_block = core.P[3:, 3:].copy()
     core.x[3:] = [1e-3, 2e-3, 3e-3]
     q = np.array([0.0, 0.6, 0.0, 0.8])
-    usque_on_update(core._st, q, ())  # the reset usque_step takes at an ADCS update
+    usque_on_update(core._st, q, np.zeros(3))  # the reset usque_step takes at an ADCS update
     np.testing.assert_array_equal(core.q_hat, q)
     np.testing.assert_array_equal(core.P[:3, :3], np.eye(3) * 1e-6)
     np.testing.assert_array_equal(core.P[:3, 3:], 0.0)

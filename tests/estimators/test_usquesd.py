@@ -97,7 +97,7 @@ def test_reset_keeps_rate_or_takes_omega_adcs():
         core.P[:] = np.eye(6) * 1e-4 + 1e-6
         core.x[3:] = [0.1, 0.2, 0.3]
         rate_block = core.P[3:, 3:].copy()
-        usquesd_on_update(core._st, q, (np.array([0.01, 0.02, 0.03]), np.zeros(3)))  # the reset usquesd_step takes
+        usquesd_on_update(core._st, q, np.array([0.01, 0.02, 0.03]))  # the reset usquesd_step takes
         np.testing.assert_array_equal(core.q_hat, q)
         np.testing.assert_array_equal(core.P[:3, :3], np.eye(3) * 1e-6)
         np.testing.assert_array_equal(core.P[:3, 3:], 0.0)
