@@ -39,7 +39,7 @@ The ``consistent`` tuning (the sensors the plant simulates)
   ``B dt = 1``, so ``sigma_v = N_g = 1.7453e-4 rad/s^(1/2)``. USQUESD's gyro measurement noise is
   the per-sample value, ``sigma_gyro = sigma_g = 2.4682e-3 rad/s``.
 - Gyro bias random walk: the data sheet gives no figure; the paper's ``sigma_u`` (above) is kept
-  (``tunings.toml``'s ``kept_from_table2``).
+  (no sensor figure replaces it).
 - Magnetometer RM-3100 as the plant simulates it: 20 nT white noise (paper Table 1) and
   quantisation to the 26 nT sensitivity step of Table 1, whose uniform error adds
   26/sqrt(12) = 7.5 nT (the plant's ``magn_sigma`` and ``magn_resolution``):
@@ -52,7 +52,7 @@ The ``consistent`` tuning (the sensors the plant simulates)
   0.0333 kg m^2, over its LCT period dt = 5 ms:
   ``sigma_Q,omega = sigma_M dt / I_z = 1.5e-7 rad/s`` per step.
 - ``sigma_Q,dp``: the attitude kinematics is exact given the rate, so the paper's 1e-9 rad floor
-  (per step) is kept (``kept_from_table2``).
+  (per step) is kept.
 - Initial states and covariances (Eq. 17, 21) are those of Table 2 in both tunings: they describe
   the initial knowledge, not the sensors.
 
@@ -103,11 +103,10 @@ def table2() -> dict[str, dict[str, dict[str, float]]]:
 
 @cache
 def tunings_data() -> dict:
-    """``tunings.toml``: each ``{value, unit}`` as its SI value, the rest as written."""
+    """``tunings.toml``: ``{section: {name: SI value}}`` from each ``{value, unit}``."""
     with open(DATA_DIR / "tunings.toml", "rb") as f:
         raw = tomllib.load(f)
-    return {sec: {k: (v["value"] * UNITS_SI[v["unit"]] if isinstance(v, dict) and "unit" in v else v)
-                  for k, v in body.items()} for sec, body in raw.items()}
+    return {sec: {k: v["value"] * UNITS_SI[v["unit"]] for k, v in body.items()} for sec, body in raw.items()}
 
 
 _PLANT = PlantParams()
@@ -172,19 +171,13 @@ CONSISTENT_SENSORS = {
                 "sigma_gyro": GYRO_SIGMA_SAMPLE, "sigma_magn": MAGN_SIGMA},
 }
 """The ``consistent`` tuning's noise figures (the module docstring derives them); its other fields are
-Table 2's (the initial values, and ``tunings.toml``'s ``kept_from_table2``)."""
+Table 2's (the initial values, USQUE's ``sigma_u`` and USQUESD's ``sigma_Q_dp``)."""
 
 
 def _preset(filt: str, cls, tuning: int, regime: int):
     _check(tuning, regime)
-    table = table2()[filt][REGIMES[int(regime)]]
-    if tuning == PAPER:
-        return cls(**table)
-    noise = CONSISTENT_SENSORS[filt]
-    kept = set(tunings_data()["consistent"]["kept_from_table2"][filt])
-    initial = {f.name for f in fields(cls)} - set(noise) - kept
-    assert kept | initial | set(noise) >= set(table) and not kept & set(noise)
-    return cls(**{k: v for k, v in table.items() if k in initial | kept}, **noise)
+    preset = cls(**table2()[filt][REGIMES[int(regime)]])
+    return preset if tuning == PAPER else replace(preset, **CONSISTENT_SENSORS[filt])
 
 
 def usque_tuning(tuning: int = CONSISTENT, regime: int = DYNAMIC) -> UsqueTuning:

@@ -60,13 +60,11 @@ ST_ROWS = _r
 # (started flag, last adcs_count, number of updates)
 S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED, S_LOG_AT = range(5)
 C_STARTED, C_LAST_COUNT, C_N_UPDATES = range(3)  # the counter block of estimator_src.base.update_taken
-F_RESET = 0
-"""Slot of the reset flag in ``flags`` (both filters; the further slots are the model's)."""
+F_RESET = 0  # the slot of the reset flag in ``flags`` (both filters; the further slots are the model's)
 
 
 def state_views(st):
-    """Named numpy views of a state buffer ``st`` (the blocks :func:`kernel_views` gives a kernel;
-    one-row blocks as vectors)."""
+    """Named numpy views of a state buffer ``st`` (the blocks of :func:`kernel_views`; one-row ones as vectors)."""
     v = {}
     for name, (r, n, m) in BLOCK.items():
         v[name] = st[r, :m] if n == 1 else st[r:r + n, :m]
@@ -76,9 +74,8 @@ def state_views(st):
 @njit(inline="always")
 def kernel_views(st):
     """``(q_ref, x, p, chi, qs, s, cnt, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags)``:
-    the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing;
-    ``qs`` with all 6 columns, of which 4 are used; ``u`` the input a model propagates with, which its
-    ``measure`` writes, :func:`unscented_step`)."""
+    the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing; ``qs``
+    with all 6 columns, of which 4 are used; ``u``: what a model propagates with, :func:`unscented_step`)."""
     return (st[R_QREF], st[R_X], st[R_P:R_P + N], st[R_CHI:R_CHI + N_SIGMA], st[R_QS:R_QS + N_SIGMA], st[R_S],
             st[R_CNT], st[R_L:R_L + N], st[R_TMP:R_TMP + N], st[R_QHAT], st[R_WHAT], st[R_ZS:R_ZS + N_SIGMA],
             st[R_WK:R_WK + 20], st[R_Z], st[R_RD], st[R_U], st[R_DIAG], st[R_PAR], st[R_FLAGS])
@@ -482,9 +479,9 @@ def unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count
     ``r_diag[:m]`` (``m = 0``: no update) and the input it propagates with into ``u``;
     ``process_noise(par, flags, h)`` gives ``(q_att_pre, q_rest_pre, q_att_post, q_rest_post)``;
     ``propagate(st, h, torque_B) -> status`` (``fx``) moves each ``qs[k]`` and ``chi[k, 3:]`` over ``h``;
-    ``outputs(st)`` writes ``omega_hat`` and ``diag``. A model ignores the inputs it has no use for; a
-    status is ``FMU_GATED`` after a rejected sample, else 0. Allocates nothing. Returns ``FMU_REPAIRED`` when
-    a covariance repair is due to be logged, else the models' status."""
+    ``outputs(st)`` writes ``omega_hat`` and ``diag`` (a model ignores the inputs it has no use for; a
+    status is ``FMU_GATED`` after a rejected sample, else 0). Allocates nothing. Returns ``FMU_REPAIRED``
+    when a covariance repair is due to be logged, else the models' status."""
     if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
         on_update(st, q_adcs, omega_adcs)
         st[R_S, S_HAVE_SIGMA] = 0.0

@@ -86,13 +86,8 @@ P_SIGMA_V, P_SIGMA_U, P_SIGMA_MAGN, P_SR2 = range(4)
 
 @njit(inline="always")
 def usque_measure(st, omega_L, b_magn_L, b_N):
-    """USQUE's measurement model (``measure`` of ``estimator_src.unscented.unscented_step``), Eq. 12:
-    ``y_k = A(q_k) b_ref`` for each sigma point, the magnetometer sample in body axes
-    (``R_LCT<-B = diag(-1, -1, 1)``, Eq. 1), ``R = sigma_magn^2 I`` (Eq. 20). The gyro sample goes to ``u``
-    for the propagation. A sample beyond its sensor's range is rejected (``estimator_src.base.GYRO_GATE``,
-    ``MAGN_GATE``): a gyro sample by holding the previous step's corrected rate,
-    ``omega_L = R_LCT<-B omega_hat + beta``; a magnetometer sample (or reference field) by skipping the
-    update."""
+    """USQUE's measurement model (``measure`` of ``estimator_src.unscented.unscented_step``), Eq. 12 and 20,
+    with the gate on the sensors' range (module docstring); the gyro sample (or the rate held) into ``u``."""
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
     status = 0
@@ -129,8 +124,7 @@ def usque_process_noise(par, flags, h):
 @njit(inline="always")
 def usque_propagate(st, h, torque_B):
     """USQUE's process model: each sigma point's quaternion with its own bias,
-    ``q_k- = Omega_bar(R (omega_gyro - beta_k)) q_k`` (``R_LCT<-B = diag(-1, -1, 1)``, Eq. 1; the gyro
-    sample held over ``h``, the exact step), biases carried unchanged."""
+    ``q_k- = Omega_bar(R_LCT<-B (omega_gyro - beta_k)) q_k`` (Eq. 1: R = diag(-1, -1, 1)); biases kept."""
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
     g0, g1, g2 = u[0], u[1], u[2]

@@ -121,12 +121,8 @@ def rk4_rate_t(w0, w1, w2, ix, iy, iz, m0, m1, m2, h):
 
 @njit(inline="always")
 def usquesd_measure(st, omega_gyro_L, b_magn_L, b_N):
-    """USQUESD's measurement model (``measure`` of ``estimator_src.unscented.unscented_step``), Eq. 15:
-    ``[omega_k; A(q_k) b_ref]`` for each sigma point against ``[R_B<-LCT omega_gyro; R_B<-LCT b_magn]``
-    (``R_LCT<-B = diag(-1, -1, 1)`` is its own inverse, Eq. 1), whitened by ``diag(1/sigma_gyro,
-    1/sigma_magn)`` so that ``R = I`` (Eq. 23). A sample beyond its sensor's range
-    (``estimator_src.base.GYRO_GATE``, ``MAGN_GATE``) is rejected: its three rows leave the measurement,
-    which then has the other sensor's rows only (or none)."""
+    """USQUESD's measurement model (``measure`` of ``estimator_src.unscented.unscented_step``), Eq. 15 and 23,
+    whitened, with the gate on the sensors' range (module docstring)."""
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
     ig = 1.0 / par[P_SIGMA_GYRO]
@@ -177,10 +173,8 @@ def usquesd_process_noise(par, flags, h):
 
 @njit(inline="always")
 def usquesd_propagate(st, h, torque_B):
-    """USQUESD's process model: each sigma point's rate over ``h`` by one RK4 step of Eq. 14
-    (:func:`rk4_rate_t`, the torque ``torque_B`` held), its quaternion with its own rate held over ``h`` (the
-    midpoint rate, or with ``hold_rate`` the rate at ``t``). A torque beyond ``estimator_src.base.TORQUE_GATE``
-    is rejected: the step is torque-free (returns ``FMU_GATED``)."""
+    """USQUESD's process model (module docstring): each sigma point's rate by one RK4 step of Eq. 14
+    (:func:`rk4_rate_t`), its quaternion with its own rate; a torque beyond the gate is rejected."""
     q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
         kernel_views(st))
     inertia = st[R_INERTIA]
