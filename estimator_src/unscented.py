@@ -14,16 +14,16 @@ import math
 
 import numpy as np
 
+from estimator_src.base import update_taken
 from lct_common.attitude import (
     dp_mult_into,
     dp_to_dq_t,
     dq_to_dp_t,
     normalize_into,
     quat_mult_t,
-    rotate_into,  # noqa: F401 - re-exported: the filters' rotation, A(q) v
-    rotvec_step_into,
 )
 from lct_common.jit import njit
+from lct_common.kernel_status import FMU_REPAIRED
 
 N = 6
 """State dimension of both filters: [dp; beta] (USQUE) or [dp; omega] (USQUESD)."""
@@ -34,7 +34,8 @@ A_GRP, F_GRP = 1.0, 4.0
 """Generalised Rodrigues parameters of the local error, paper Eq. 8: a = 1, f = 2 (a + 1)."""
 W_SIGMA = np.full(N_SIGMA, 0.5 / (N + LAMBDA))
 W_SIGMA[0] = LAMBDA / (N + LAMBDA)
-"""Sigma-point weights (the values of :func:`weights`), a compile-time constant in the kernels."""
+"""Sigma-point weights ``W_0 = lambda / (n + lambda)``, ``W_i = 1 / (2 (n + lambda))``, a compile-time
+constant in the kernels."""
 
 # -- the filters' state buffer: one C-contiguous float64 array of ST_COLS = N columns, these blocks of
 # rows. 2-D and full-width, so that a kernel takes every block as a C-contiguous slice, which costs
@@ -42,7 +43,7 @@ W_SIGMA[0] = LAMBDA / (N + LAMBDA)
 # 4 of its 6 columns.
 _BLOCKS = (("q_ref", 1, 4), ("x", 1, N), ("p", N, N), ("chi", N_SIGMA, N), ("qs", N_SIGMA, 4), ("s", 1, 5),
            ("cnt", 1, 3), ("l", N, N), ("tmp", N, N), ("q_hat", 1, 4), ("omega_hat", 1, 3), ("zs", N_SIGMA, 6),
-           ("wk", 20, 6), ("z", 1, 6), ("r_diag", 1, 6), ("v3", 1, 6), ("diag", 1, 6), ("par", 1, 6),
+           ("wk", 20, 6), ("z", 1, 6), ("r_diag", 1, 6), ("u", 1, 6), ("diag", 1, 6), ("par", 1, 6),
            ("flags", 1, 6), ("inertia", 1, 3))
 ST_COLS = N
 BLOCK = {}
@@ -52,18 +53,18 @@ for _name, _n, _m in _BLOCKS:
     _r += _n
 ST_ROWS = _r
 """Shape of a filter's state buffer: (ST_ROWS, ST_COLS)."""
-(R_QREF, R_X, R_P, R_CHI, R_QS, R_S, R_CNT, R_L, R_TMP, R_QHAT, R_WHAT, R_ZS, R_WK, R_Z, R_RD, R_V3, R_DIAG, R_PAR,
+(R_QREF, R_X, R_P, R_CHI, R_QS, R_S, R_CNT, R_L, R_TMP, R_QHAT, R_WHAT, R_ZS, R_WK, R_Z, R_RD, R_U, R_DIAG, R_PAR,
  R_FLAGS, R_INERTIA) = (BLOCK[name][0] for name, _, _ in _BLOCKS)
 # the scalar slots ``s``: have-sigma flag, dp_norm, repair and skipped-update counters, the repair count at
 # which the next warning is due; ``cnt``: the ADCS-update bookkeeping of estimator_src.base.EstimatorCore
 # (started flag, last adcs_count, number of updates)
 S_HAVE_SIGMA, S_DP_NORM, S_REPAIRS, S_SKIPPED, S_LOG_AT = range(5)
 C_STARTED, C_LAST_COUNT, C_N_UPDATES = range(3)  # the counter block of estimator_src.base.update_taken
+F_RESET = 0  # the slot of the reset flag in ``flags`` (both filters; the further slots are the model's)
 
 
 def state_views(st):
-    """Named numpy views of a state buffer ``st`` (the blocks :func:`kernel_views` gives a kernel;
-    one-row blocks as vectors)."""
+    """Named numpy views of a state buffer ``st`` (the blocks of :func:`kernel_views`; one-row ones as vectors)."""
     v = {}
     for name, (r, n, m) in BLOCK.items():
         v[name] = st[r, :m] if n == 1 else st[r:r + n, :m]
@@ -72,12 +73,12 @@ def state_views(st):
 
 @njit(inline="always")
 def kernel_views(st):
-    """``(q_ref, x, p, chi, qs, s, cnt, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, v3, diag, par, flags)``:
-    the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing;
-    ``qs`` with all 6 columns, of which 4 are used)."""
+    """``(q_ref, x, p, chi, qs, s, cnt, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags)``:
+    the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing; ``qs``
+    with all 6 columns, of which 4 are used; ``u``: what a model propagates with, :func:`unscented_step`)."""
     return (st[R_QREF], st[R_X], st[R_P:R_P + N], st[R_CHI:R_CHI + N_SIGMA], st[R_QS:R_QS + N_SIGMA], st[R_S],
             st[R_CNT], st[R_L:R_L + N], st[R_TMP:R_TMP + N], st[R_QHAT], st[R_WHAT], st[R_ZS:R_ZS + N_SIGMA],
-            st[R_WK:R_WK + 20], st[R_Z], st[R_RD], st[R_V3], st[R_DIAG], st[R_PAR], st[R_FLAGS])
+            st[R_WK:R_WK + 20], st[R_Z], st[R_RD], st[R_U], st[R_DIAG], st[R_PAR], st[R_FLAGS])
 
 
 SAVED_ROWS = np.array([[R_QREF, R_L], [R_QHAT, R_WHAT + 1], [R_DIAG, R_DIAG + 1]], dtype=np.int64)
@@ -189,19 +190,6 @@ def repair_spd(p, floor_rel=1e-12, floor_abs=1e-30):
     symmetrize(p)
 
 
-def weights():
-    """The sigma-point weights ``W_0 = lambda / (n + lambda)``, ``W_i = 1 / (2 (n + lambda))`` (a copy of
-    :data:`W_SIGMA`)."""
-    return W_SIGMA.copy()
-
-
-@njit
-def unit(q):
-    """``q`` normalised in place (and returned)."""
-    normalize_into(q)
-    return q
-
-
 @njit
 def factor(p, scale, l_out, tmp):
     """``l_out = chol_lower(scale p)``, repairing ``p`` once if needed. Returns 1 if repaired."""
@@ -237,27 +225,11 @@ def draw_sigma(x, p, q_center, chi, qs, l_buf, tmp):
 
 
 @njit
-def propagate_quat(q, w_b, h):
-    """``Omega_bar(w_b) q`` for the rate ``w_b`` held over ``h``, as ``quat_from_rotvec(w_b h) (x) q``
-    (the same exact step, Crassidis & Markley 2003 Eq. 29-30, without a 4x4 matrix product)."""
-    out = np.empty(4)
-    rotvec_step_into(w_b, h, q, out)
-    return out
-
-
-@njit
-def measurement_update(chi, x, p, zs, z, r_diag, w):
+def measurement_update(chi, x, p, zs, z, r_diag, w, wk):
     """Unscented update of ``(x, p)`` in place with the sigma-point measurements ``zs`` (13 x m,
     m <= 6), the measurement ``z`` (m) and a diagonal noise ``r_diag`` (m):
-    ``K = Pxz Pzz^-1``, ``x += K (z - z_bar)``, ``P -= K Pzz K^T = K Pxz^T``.
-    Returns False (and changes nothing) if ``Pzz`` is not positive definite.
-    (Allocates its work space; the filters call :func:`measurement_update_ws`.)"""
-    return measurement_update_ws(chi, x, p, zs, z, r_diag, w, np.empty((20, 6)))
-
-
-@njit
-def measurement_update_ws(chi, x, p, zs, z, r_diag, w, wk):
-    """:func:`measurement_update` with its work space in ``wk`` (20 x 6): rows 0 and 1 ``z_bar`` and
+    ``K = Pxz Pzz^-1``, ``x += K (z - z_bar)``, ``P -= K Pzz K^T = K Pxz^T``. Returns False (and changes
+    nothing) if ``Pzz`` is not positive definite. Work space ``wk`` (20 x 6): rows 0 and 1 ``z_bar`` and
     ``dz``, rows 2-7 ``Pzz`` (factored in place), rows 8-13 ``Pxz``, rows 14-19 the gain."""
     m = z.shape[0]
     z_bar = wk[0]
@@ -345,12 +317,16 @@ class FilterState:
     ``self._st`` is the buffer (``(ST_ROWS, ST_COLS)``), ``self._v`` its named views
     (:func:`state_views`). The attributes the cores have always had (``q_ref``, ``x``, ``P``, ``chi``,
     ``qs``, ``s``, ``q_hat``, ``omega_hat``, ``diag``, ``last_count``, ``n_updates``, ``reset``)
-    read the buffer; assigning one writes into it, so a compiled step always sees it.
-    ``_F_RESET``: the ``flags`` slot of the reset flag.
+    read the buffer; assigning one writes into it, so a compiled step always sees it. A filter sets
+    ``_NAME``, ``_N_DIAG`` and ``_STEP`` (its compiled step).
     """
 
-    _F_RESET = 0
     _N_DIAG = 6
+
+    def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
+        """``EstimatorCore.step`` in one compiled call, the filter's ``_STEP`` (its ``*_step``)."""
+        if self._STEP(self._st, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, int(adcs_count), torque_B):
+            self.log_repairs()
 
     def restore_backup(self):
         filter_restore(self._st, self._full[ST_ROWS:])
@@ -405,11 +381,11 @@ class FilterState:
 
     @property
     def reset(self):
-        return bool(self._v["flags"][self._F_RESET])
+        return bool(self._v["flags"][F_RESET])
 
     @reset.setter
     def reset(self, value):
-        self._v["flags"][self._F_RESET] = 1.0 if value else 0.0
+        self._v["flags"][F_RESET] = 1.0 if value else 0.0
 
     @property
     def n_repairs(self) -> int:
@@ -420,16 +396,14 @@ class FilterState:
         return float(self._v["s"][S_DP_NORM])
 
     def log_repairs(self):
-        """:meth:`_log_repairs` on the module logger of the filter (``_NAME``)."""
-        self._log_repairs(logging.getLogger(type(self).__module__), self._NAME)
-
-    def _log_repairs(self, log, what):
-        """Log the 1st, 10th, 100th, ... repair: a persistent problem shows without flooding."""
+        """Log the 1st, 10th, 100th, ... covariance repair on the filter module's logger: a persistent problem
+        shows without flooding."""
         s = self._v["s"]
         n = s[S_REPAIRS]
         if n > s[S_LOG_AT]:
             s[S_LOG_AT] = 10 ** math.ceil(math.log10(n + 0.5)) - 1
-            log.warning("%s covariance was not positive definite; repaired (%d so far)", what, int(n))
+            logging.getLogger(type(self).__module__).warning(
+                "%s covariance was not positive definite; repaired (%d so far)", self._NAME, int(n))
 
 
 @njit(inline="always")
@@ -484,3 +458,51 @@ def reset_attitude(q_ref, q_hat, x, p, q_adcs, sigma_reset_att_sq):
     p[0, 0] = sigma_reset_att_sq
     p[1, 1] = sigma_reset_att_sq
     p[2, 2] = sigma_reset_att_sq
+
+
+@njit(inline="always")
+def unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count, torque_B, fresh_sigma, on_update,
+                   measure, process_noise, propagate, outputs):
+    """One step from ``t`` to ``t + h`` of an unscented quaternion filter (Crassidis & Markley 2003) on its
+    state buffer ``st``, inputs sampled at ``t``: the engine both filters run with their model set, as
+    filterpy's ``UnscentedKalmanFilter`` runs its ``fx``/``hx`` (the model functions are compiled and bound
+    when a filter's step, into which this is inlined, is compiled). The stages: an ADCS update
+    (``estimator_src.base.update_taken``) and the model's reset ``on_update(st, q_adcs, omega_adcs)``; the
+    measurement update at ``t`` (:func:`measurement_update`) on the sigma points propagated in the
+    previous step, or drawn afresh (:func:`draw_sigma`) after a reset or with ``fresh_sigma``; the fold and
+    reset of the attitude error (:func:`fold_attitude_error`); sigma points of ``P + Qbar_pre`` about
+    ``q_hat``, each propagated by the model; their local errors, moments plus ``Qbar_post`` and the new
+    reference (:func:`close_prediction`); the model's outputs.
+
+    The models: ``measure(st, omega_gyro_L, b_magn_L, b_N) -> (m, status)`` (``hx``) writes the sigma
+    points' predicted measurements ``zs[:, :m]``, the measurement ``z[:m]`` and its diagonal noise
+    ``r_diag[:m]`` (``m = 0``: no update) and the input it propagates with into ``u``;
+    ``process_noise(par, flags, h)`` gives ``(q_att_pre, q_rest_pre, q_att_post, q_rest_post)``;
+    ``propagate(st, h, torque_B) -> status`` (``fx``) moves each ``qs[k]`` and ``chi[k, 3:]`` over ``h``;
+    ``outputs(st)`` writes ``omega_hat`` and ``diag`` (a model ignores the inputs it has no use for; a
+    status is ``FMU_GATED`` after a rejected sample, else 0). Allocates nothing. Returns ``FMU_REPAIRED``
+    when a covariance repair is due to be logged, else the models' status."""
+    if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
+        on_update(st, q_adcs, omega_adcs)
+        st[R_S, S_HAVE_SIGMA] = 0.0
+    q_ref, x, p, chi, qs, s, cnt, l_buf, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags = (
+        kernel_views(st))
+    # -- measurement update at t ------------------------------------------------------------------------------
+    if fresh_sigma or s[S_HAVE_SIGMA] == 0.0:
+        s[S_REPAIRS] += draw_sigma(x, p, q_ref, chi, qs, l_buf, tmp)
+    m, status = measure(st, omega_gyro_L, b_magn_L, b_N)
+    if m == 0 or not measurement_update(chi, x, p, zs[:, 0:m], z[0:m], r_diag[0:m], W_SIGMA, wk):
+        s[S_SKIPPED] += 1.0  # a rejected sample or a degenerate measurement: keep the prediction
+    # -- fold dp into the attitude, then reset dp (Eq. 9, 24) -------------------------------------------------
+    fold_attitude_error(x, s, q_ref, q_hat)
+    # -- sigma points of P + Qbar_pre about q_hat, each propagated by the model ----------------------------
+    q_att_pre, q_rest_pre, q_att_post, q_rest_post = process_noise(par, flags, h)
+    add_process_noise(p, q_att_pre, q_rest_pre)
+    s[S_REPAIRS] += draw_sigma(x, p, q_hat, chi, qs, l_buf, tmp)
+    prop_status = propagate(st, h, torque_B)
+    if prop_status != 0:
+        status = prop_status
+    # -- predicted moments plus Qbar_post, the outputs at t + h ------------------------------------------------
+    close_prediction(chi, qs, x, p, s, q_ref, q_hat, q_att_post, q_rest_post)
+    outputs(st)
+    return FMU_REPAIRED if s[S_REPAIRS] > s[S_LOG_AT] else status

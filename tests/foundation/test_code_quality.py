@@ -22,7 +22,8 @@ def test_ruff_is_clean():
 def test_cores_do_not_import_fmi_packages():
     proc = subprocess.run([_tool("lint-imports"), "--no-cache"], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "1 kept, 0 broken" in proc.stdout
+    n = (ROOT / "pyproject.toml").read_text().count("[[tool.importlinter.contracts]]")
+    assert f"{n} kept, 0 broken" in proc.stdout
 
 
 def test_import_contract_catches_a_violation(tmp_path):
