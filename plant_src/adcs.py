@@ -25,7 +25,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from lct_common.attitude import align_hemisphere, attitude_matrix, quat_from_matrix, quat_propagate
 from lct_common.jit import njit
+from plant_src.orbit import lvlh_matrix
+from plant_src.sensors import adcs_observations
 
 
 @njit
@@ -133,14 +136,100 @@ def bdot_dipole(b_now, b_prev, period, k_bdot, m_max):
 
 
 @njit
+def pointing_error_into(a_bn, a_d, out):
+    """[alpha_x, alpha_y, alpha_z] of paper Eq. 16 into ``out``: half the antisymmetric part of
+    ``A_BN A_d^T``, ``alpha = 1/2 (A_e^T - A_e)^v`` with ``A_e = A_BN A_d^T`` (small angles, B frame)."""
+    at12 = a_bn[1, 0] * a_d[2, 0] + a_bn[1, 1] * a_d[2, 1] + a_bn[1, 2] * a_d[2, 2]
+    at21 = a_bn[2, 0] * a_d[1, 0] + a_bn[2, 1] * a_d[1, 1] + a_bn[2, 2] * a_d[1, 2]
+    at20 = a_bn[2, 0] * a_d[0, 0] + a_bn[2, 1] * a_d[0, 1] + a_bn[2, 2] * a_d[0, 2]
+    at02 = a_bn[0, 0] * a_d[2, 0] + a_bn[0, 1] * a_d[2, 1] + a_bn[0, 2] * a_d[2, 2]
+    at01 = a_bn[0, 0] * a_d[1, 0] + a_bn[0, 1] * a_d[1, 1] + a_bn[0, 2] * a_d[1, 2]
+    at10 = a_bn[1, 0] * a_d[0, 0] + a_bn[1, 1] * a_d[0, 1] + a_bn[1, 2] * a_d[0, 2]
+    out[0] = 0.5 * (at12 - at21)
+    out[1] = 0.5 * (at20 - at02)
+    out[2] = 0.5 * (at01 - at10)
+
+
+@njit
 def pointing_error(a_bn, a_d):
-    """[alpha_x, alpha_y, alpha_z] of paper Eq. 16 from A_BN A_d^T (its antisymmetric part / 2)."""
-    at = np.empty((3, 3))
-    for r in range(3):
-        for c in range(3):
-            at[r, c] = a_bn[r, 0] * a_d[c, 0] + a_bn[r, 1] * a_d[c, 1] + a_bn[r, 2] * a_d[c, 2]
+    """:func:`pointing_error_into` as a new vector."""
     out = np.empty(3)
-    out[0] = 0.5 * (at[1, 2] - at[2, 1])
-    out[1] = 0.5 * (at[2, 0] - at[0, 2])
-    out[2] = 0.5 * (at[0, 1] - at[1, 0])
+    pointing_error_into(a_bn, a_d, out)
     return out
+
+
+@njit
+def adcs_cycle(st, pr, rn, period):
+    """One ADCS cycle of the plant state ``st`` (constants ``pr``, a ``plant_src.state`` record each) at the
+    time of its cached environment: sensors (``plant_src.sensors.adcs_observations``), Wahba determination
+    (propagated with the last determined rate when it fails), telemetry to the LCT, control commands
+    (module docstring). ``rn``: the cycle's normal draws; ``period``: the ADCS period, s."""
+    q = st.x[:4].copy()
+    w = st.x[4:7].copy()
+    a_true = attitude_matrix(q)
+    r_n = st.r_n.copy()
+    v_n = st.v_n.copy()
+    bb = np.zeros((5, 3))
+    rr = np.zeros((5, 3))
+    ww = np.zeros(5)
+    k, b_meas = adcs_observations(pr, a_true, w, r_n, st.b_n.copy(), st.sun_n.copy(), st.eclipse != 0.0, rn, bb,
+                                  rr, ww)
+    q_prev = st.q_det.copy()
+    a_det, ok = wahba_svd(bb, rr, ww, k)
+    st.n_vectors = k if ok else 0
+    if ok:
+        q_det = align_hemisphere(quat_from_matrix(a_det), q_prev)
+    else:
+        q_det = quat_propagate(q_prev, st.omega_det.copy(), period)
+        a_det = attitude_matrix(q_det)
+    w_det = np.empty(3)
+    for c in range(4):
+        st.q_det[c] = q_det[c]
+    for c in range(3):
+        w_det[c] = w[c] + pr.gyro_bias_adcs[c] + pr.adcs_gyro_sigma * rn[15 + c]
+        st.omega_det[c] = w_det[c]
+    # telemetry to the LCT
+    q_tm, w_tm = (q, w) if pr.adcs_knowledge == 0 else (q_det, w_det)
+    for c in range(4):
+        st.q_adcs[c] = q_tm[c]
+    for c in range(3):
+        st.omega_adcs[c] = w_tm[c]
+    st.adcs_count += 1
+    # control
+    mode = pr.control_mode
+    if mode != 1 and mode != 2:
+        for c in range(4):
+            st.tau_wheels[c] = 0.0
+            st.tau_wheels_cmd[c] = 0.0
+        for c in range(3):
+            st.m_mtq[c] = 0.0
+        return
+    h_w = st.x[7:].copy()
+    w_axes = pr.w_axes.copy()
+    w_pinv = pr.w_pinv.copy()
+    inertia = pr.inertia.copy()
+    if mode == 1:
+        u = pointing_law(a_det, w_det, lvlh_matrix(r_n, v_n), pr.mean_motion, inertia, pr.k1, pr.k2, pr.gain_form)
+        for c in range(3):
+            st.m_mtq[c] = 0.0
+    else:
+        if st.have_b_prev != 0:
+            m = bdot_dipole(b_meas, st.b_prev.copy(), period, pr.k_bdot, pr.mtq_m_max)
+        else:
+            m = np.zeros(3)
+        st.have_b_prev = 1
+        for c in range(3):
+            st.b_prev[c] = b_meas[c]
+            st.m_mtq[c] = m[c]
+        u = -pr.k_rate_damp * (inertia @ w_det)
+    # pointing also cancels the wheels' gyroscopic torque, detumbling does not (wheel_torques)
+    tau = wheel_torques(u, w_det, h_w, w_axes, w_pinv, pr.rw_tau_max, pr.rw_h_max, period, rn[18:22],
+                        pr.rw_tau_noise, mode == 1)
+    for c in range(4):
+        st.tau_wheels[c] = tau[c]
+    if pr.torque_knowledge == 1:
+        # the same law without the wheels' torque error: what the ADCS commanded
+        tau_c = wheel_torques(u, w_det, h_w, w_axes, w_pinv, pr.rw_tau_max, pr.rw_h_max, period, rn[18:22], 0.0,
+                              mode == 1)
+        for c in range(4):
+            st.tau_wheels_cmd[c] = tau_c[c]

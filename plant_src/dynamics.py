@@ -28,6 +28,7 @@ import numpy as np
 
 from lct_common.attitude import rotate_t
 from lct_common.jit import njit
+from plant_src.torques import gravity_gradient_t, magnetic_torque_t
 
 
 @njit
@@ -68,14 +69,11 @@ def derivative(x, inertia, inertia_inv, w_axes, tau_m, tau_const_b, m_dipole_b, 
         rbx, rby, rbz = rbx / nq, rby / nq, rbz / nq
         bbx, bby, bbz = rotate_t(q1, q2, q3, q4, b_n[0], b_n[1], b_n[2])
         bbx, bby, bbz = bbx / nq, bby / nq, bbz / nq
-        rn2 = rbx * rbx + rby * rby + rbz * rbz
-        c = 3.0 * mu / (rn2 * rn2 * math.sqrt(rn2))
-        irx = inertia[0, 0] * rbx + inertia[0, 1] * rby + inertia[0, 2] * rbz
-        iry = inertia[1, 0] * rbx + inertia[1, 1] * rby + inertia[1, 2] * rbz
-        irz = inertia[2, 0] * rbx + inertia[2, 1] * rby + inertia[2, 2] * rbz
-        tx += c * (rby * irz - rbz * iry) + m_dipole_b[1] * bbz - m_dipole_b[2] * bby
-        ty += c * (rbz * irx - rbx * irz) + m_dipole_b[2] * bbx - m_dipole_b[0] * bbz
-        tz += c * (rbx * iry - rby * irx) + m_dipole_b[0] * bby - m_dipole_b[1] * bbx
+        gx, gy, gz = gravity_gradient_t(rbx, rby, rbz, inertia, mu)
+        ex, ey, ez = magnetic_torque_t(m_dipole_b[0], m_dipole_b[1], m_dipole_b[2], bbx, bby, bbz, gx, gy, gz)
+        tx += ex
+        ty += ey
+        tz += ez
     # M = tau_ext - W tau_m - omega x (W h_w);  I w_dot = M - omega x (I omega)
     iwx = inertia[0, 0] * wx + inertia[0, 1] * wy + inertia[0, 2] * wz + hx
     iwy = inertia[1, 0] * wx + inertia[1, 1] * wy + inertia[1, 2] * wz + hy
@@ -112,8 +110,9 @@ def rk4_step(
         x[i] /= nq
 
 
-def total_torque(x, inertia, w_axes, tau_m, tau_ext_b):
-    """M of the module docstring, N.m, B frame (plain numpy; the kernel has its own copy)."""
-    w = x[4:7]
-    hw_b = w_axes @ x[7:]
-    return tau_ext_b - w_axes @ tau_m - np.cross(w, hw_b)
+@njit
+def total_torque_t(tx, ty, tz, ux, uy, uz, w0, w1, w2, hx, hy, hz):
+    """M of Eq. 14 with wheels (module docstring): ``M = tau - u - omega x h`` for the external torque ``tau``,
+    the wheels' motor reaction ``u = W tau_m`` and the wheel momentum ``h = W h_w`` (all B frame); returns
+    three scalars."""
+    return tx - ux - (w1 * hz - w2 * hy), ty - uy - (w2 * hx - w0 * hz), tz - uz - (w0 * hy - w1 * hx)

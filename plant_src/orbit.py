@@ -45,9 +45,8 @@ def orbit_rv(t, a, n, u0, pq, r_out, v_out):
 
 
 @njit
-def lvlh_matrix(r_n, v_n):
-    """A_LN (rows x_L, y_L, z_L in N coordinates) from position and velocity."""
-    a = np.empty((3, 3))
+def lvlh_matrix_into(r_n, v_n, a):
+    """A_LN (rows x_L, y_L, z_L in N coordinates, module docstring) from position and velocity, into ``a``."""
     rn = math.sqrt(r_n[0] ** 2 + r_n[1] ** 2 + r_n[2] ** 2)
     hx = r_n[1] * v_n[2] - r_n[2] * v_n[1]
     hy = r_n[2] * v_n[0] - r_n[0] * v_n[2]
@@ -62,4 +61,20 @@ def lvlh_matrix(r_n, v_n):
     a[0, 0] = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
     a[0, 1] = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
     a[0, 2] = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+
+
+@njit
+def lvlh_matrix(r_n, v_n):
+    """A_LN of :func:`lvlh_matrix_into`, as a new array."""
+    a = np.empty((3, 3))
+    lvlh_matrix_into(r_n, v_n, a)
     return a
+
+
+@njit
+def mat_vec3_into(a, v, out):
+    """``out = a v`` for a 3x3 matrix ``a`` (a frame change; written out: numba's ``@`` calls BLAS, slow for
+    this size). ``out`` must not be ``v``."""
+    v0, v1, v2 = v[0], v[1], v[2]
+    for r in range(3):
+        out[r] = a[r, 0] * v0 + a[r, 1] * v1 + a[r, 2] * v2

@@ -92,6 +92,14 @@ def gyro_sample(xg, w_prev_l, w_now_l, noise_prev, phi, g0, g1, gn, count_max, c
                 + phi[i, 2] * x2
                 + phi[i, 3] * x3
             )
+    gyro_output(xg, count_max, counts_per_rads, out_l)
+
+
+@njit
+def gyro_output(xg, count_max, counts_per_rads, out_l):
+    """The measured rate (rad/s, LCT frame) of the three filter states ``xg``: ``y2`` saturated at
+    ``[-count_max, count_max - 1]`` counts, rounded to a whole count, over ``counts_per_rads``."""
+    for c in range(3):
         y = xg[c, 2]
         if y > count_max - 1.0:
             y = count_max - 1.0
@@ -134,3 +142,68 @@ def noisy_direction(v, sigma, normals):
     for c in range(3):
         out[c] /= m
     return out
+
+
+@njit
+def _angle(u, v):
+    """Angle between two vectors, rad."""
+    nu = math.sqrt(u @ u)
+    nv = math.sqrt(v @ v)
+    c = (u @ v) / (nu * nv)
+    return math.acos(min(1.0, max(-1.0, c)))
+
+
+@njit
+def adcs_observations(pr, a_true, w, r_n, b_n, sun_n, ecl, rn, bb, rr, ww):
+    """The ADCS's vector observations at one cycle (module docstring): body directions ``bb``, reference
+    directions ``rr`` (N frame), weights ``ww = 1/sigma^2`` in rows 0..k-1; returns ``(k, b_meas)``, the
+    ADCS magnetometer's field (T, B frame, also the B-dot input).
+
+    Sun sensor (off in eclipse); magnetometer; horizon sensor (nadir, field of view ``horizon_fov`` about
+    +Z_B); star tracker along +Y_B (two stars ``star_sep`` off its boresight) when the rate is below
+    ``star_rate_max`` and neither the Earth nor the Sun is within its exclusion angle. ``rn``: the cycle's
+    normal draws (3 per sensor direction).
+    """
+    k = 0
+    s_rel = sun_n - r_n
+    s_unit = s_rel / math.sqrt(s_rel @ s_rel)
+    if not ecl:
+        bb[k] = noisy_direction(a_true @ s_unit, pr.sun_sigma, rn[0:3])
+        rr[k] = s_unit
+        ww[k] = 1.0 / pr.sun_sigma ** 2
+        k += 1
+    b_b = a_true @ b_n
+    b_meas = np.empty(3)
+    for c in range(3):
+        b_meas[c] = b_b[c] + pr.adcs_mag_sigma * rn[3 + c]
+    bnorm = math.sqrt(b_n @ b_n)
+    bb[k] = b_meas / math.sqrt(b_meas @ b_meas)
+    rr[k] = b_n / bnorm
+    ww[k] = (bnorm / pr.adcs_mag_sigma) ** 2
+    k += 1
+    nadir_n = -r_n / math.sqrt(r_n @ r_n)
+    nadir_b = a_true @ nadir_n
+    if nadir_b[2] > math.cos(pr.horizon_fov):
+        bb[k] = noisy_direction(nadir_b, pr.horizon_sigma, rn[6:9])
+        rr[k] = nadir_n
+        ww[k] = 1.0 / pr.horizon_sigma ** 2
+        k += 1
+    bore_n = a_true[1, :].copy()
+    wn = math.sqrt(w @ w)
+    ok_st = wn < pr.star_rate_max and _angle(bore_n, nadir_n) > pr.star_earth_excl
+    if ok_st and not ecl and _angle(bore_n, s_unit) < pr.star_sun_excl:
+        ok_st = False
+    if ok_st:
+        sd = math.sin(pr.star_sep)
+        cd = math.cos(pr.star_sep)
+        e1 = np.array([sd, cd, 0.0])
+        e2 = np.array([0.0, cd, sd])
+        bb[k] = noisy_direction(e1, pr.star_sigma, rn[9:12])
+        rr[k] = a_true.T @ e1
+        ww[k] = 1.0 / pr.star_sigma ** 2
+        k += 1
+        bb[k] = noisy_direction(e2, pr.star_sigma, rn[12:15])
+        rr[k] = a_true.T @ e2
+        ww[k] = 1.0 / pr.star_sigma ** 2
+        k += 1
+    return k, b_meas

@@ -20,21 +20,45 @@ import math
 
 import numpy as np
 
+from lct_common.attitude import attitude_matrix_into
 from lct_common.jit import njit
+from plant_src.orbit import mat_vec3_into
+from plant_src.params import AU
+
+
+@njit
+def gravity_gradient_t(rbx, rby, rbz, inertia, mu):
+    """Gravity-gradient torque ``3 mu / |r|^5 r_B x (I r_B)``,
+    N.m, B frame, for the position ``r_B`` (m, B frame, as three scalars); returns three scalars."""
+    rn2 = rbx * rbx + rby * rby + rbz * rbz
+    c = 3.0 * mu / (rn2 * rn2 * math.sqrt(rn2))
+    irx = inertia[0, 0] * rbx + inertia[0, 1] * rby + inertia[0, 2] * rbz
+    iry = inertia[1, 0] * rbx + inertia[1, 1] * rby + inertia[1, 2] * rbz
+    irz = inertia[2, 0] * rbx + inertia[2, 1] * rby + inertia[2, 2] * rbz
+    return c * (rby * irz - rbz * iry), c * (rbz * irx - rbx * irz), c * (rbx * iry - rby * irx)
 
 
 @njit
 def gravity_gradient(r_b, inertia, mu):
-    """Gravity-gradient torque, N.m, B frame, for the position ``r_b`` (m, B frame)."""
-    rn2 = r_b[0] ** 2 + r_b[1] ** 2 + r_b[2] ** 2
-    c = 3.0 * mu / (rn2 * rn2 * math.sqrt(rn2))
-    ir = np.empty(3)
-    for k in range(3):
-        ir[k] = inertia[k, 0] * r_b[0] + inertia[k, 1] * r_b[1] + inertia[k, 2] * r_b[2]
+    """:func:`gravity_gradient_t` for a position vector ``r_b``, as a vector."""
     out = np.empty(3)
-    out[0] = c * (r_b[1] * ir[2] - r_b[2] * ir[1])
-    out[1] = c * (r_b[2] * ir[0] - r_b[0] * ir[2])
-    out[2] = c * (r_b[0] * ir[1] - r_b[1] * ir[0])
+    out[0], out[1], out[2] = gravity_gradient_t(r_b[0], r_b[1], r_b[2], inertia, mu)
+    return out
+
+
+@njit
+def magnetic_torque_t(m0, m1, m2, b0, b1, b2, t0, t1, t2):
+    """``t + m x b``: the torque of the dipole ``m`` (A.m^2) in the field ``b`` (T), B frame,
+    added to the torque ``t`` term by term (``(t + m_y b_z) - m_z b_y``, ...; ``t = 0`` for the torque
+    alone); returns three scalars."""
+    return t0 + m1 * b2 - m2 * b1, t1 + m2 * b0 - m0 * b2, t2 + m0 * b1 - m1 * b0
+
+
+@njit
+def magnetic_torque(m_b, b_b):
+    """:func:`magnetic_torque_t` of the vectors ``m_b``, ``b_b`` alone, as a vector."""
+    out = np.empty(3)
+    out[0], out[1], out[2] = magnetic_torque_t(m_b[0], m_b[1], m_b[2], b_b[0], b_b[1], b_b[2], 0.0, 0.0, 0.0)
     return out
 
 
@@ -97,10 +121,27 @@ def drag_torque_add(v_rel_b, rho, cd_drag, surfaces, tau):
 
 
 @njit
-def magnetic_torque(m_b, b_b):
-    """Torque of a magnetic dipole ``m_b`` (A.m^2) in the field ``b_b`` (T), N.m, B frame."""
-    out = np.empty(3)
-    out[0] = m_b[1] * b_b[2] - m_b[2] * b_b[1]
-    out[1] = m_b[2] * b_b[0] - m_b[0] * b_b[2]
-    out[2] = m_b[0] * b_b[1] - m_b[1] * b_b[0]
-    return out
+def srp_drag_torque(q, p_sun, rho, cd_drag, omega_earth, surfaces, r_n, v_n, sun_n, eclipse, a, tmp, vb, out):
+    """SRP + drag torque (N.m, B frame) at the attitude ``q`` into ``out``: the SRP pressure ``p_sun`` at 1 AU
+    scaled by ``(1 AU / d)^2`` for the spacecraft-Sun distance ``d`` (0 in eclipse), drag on the velocity
+    relative to the atmosphere co-rotating at ``omega_earth`` about Z_N.
+    ``a``, ``tmp``, ``vb``: scratch (3x3, 3, 3)."""
+    attitude_matrix_into(q, a)
+    dsx = sun_n[0] - r_n[0]
+    dsy = sun_n[1] - r_n[1]
+    dsz = sun_n[2] - r_n[2]
+    d = math.sqrt(dsx * dsx + dsy * dsy + dsz * dsz)
+    tmp[0] = dsx / d
+    tmp[1] = dsy / d
+    tmp[2] = dsz / d
+    mat_vec3_into(a, tmp, vb)  # Sun direction, B
+    p = 0.0 if eclipse else p_sun * (AU / d) ** 2
+    out[0] = 0.0
+    out[1] = 0.0
+    out[2] = 0.0
+    srp_torque_add(vb, p, surfaces, out)
+    tmp[0] = v_n[0] + omega_earth * r_n[1]  # velocity relative to the co-rotating atmosphere
+    tmp[1] = v_n[1] - omega_earth * r_n[0]
+    tmp[2] = v_n[2]
+    mat_vec3_into(a, tmp, vb)
+    drag_torque_add(vb, rho, cd_drag, surfaces, out)

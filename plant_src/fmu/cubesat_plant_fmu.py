@@ -4,7 +4,6 @@ from pythonfmu import DefaultExperiment
 
 from lct_common.fmu_adapter import VectorSlave
 from lct_common.ranges import describe
-from plant_src.kernel import S_COUNT as _S_COUNT
 from plant_src.params import PlantParams
 
 _ICD_FIRST = (
@@ -114,5 +113,5 @@ class CubeSatPlant(VectorSlave):
             core.advance_ticks(n)
         except Exception as exc:
             return self._step_failed(exc, current_time)
-        self.adcs_count = int(core.ist[_S_COUNT])
+        self.adcs_count = core.adcs_count
         return True
