@@ -121,12 +121,10 @@ def test_fmu_default_experiments_carry_the_same_step_sizes_as_the_hints(full_sys
 
 def test_regime_parameter_sets_carry_the_plant_scenarios():
     # Scenarios are data (data/paper/scenarios.toml): each regime's .ssv holds exactly those values,
-    # and the plant's own acceptance tests (plant_src.scenarios) run the same regime.
+    # which the plant's own acceptance tests read too (orchestrator.paper.scenario).
     from orchestrator.paper import scenario
-    from plant_src.scenarios import scenario as plant_scenario
 
     for regime in ("dynamic", "nominal"):
-        assert plant_scenario(regime) == scenario(regime), regime
         root = etree.parse(str(ssp_gen.SSP_DIR / f"{regime}.ssv")).getroot()
         values = {p.get("name"): p[0].get("value") for p in root.iterfind(".//ssv:Parameter", ssp_gen.NS)}
         for name, value in scenario(regime).items():

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import plant_src.plant as plant  # noqa: E402
-import plant_src.scenarios as scenarios  # noqa: E402
+from orchestrator.paper import scenario  # noqa: E402
 from estimator_src.discretization import Discretization
 from estimator_src.extrapolation import Extrapolation
 from estimator_src.propagation import Propagation
@@ -24,7 +24,7 @@ INPUTS = ("omega_gyro", "b_magn", "b_ref", "q_adcs", "omega_adcs", "torque")
 @pytest.mark.slow
 @pytest.mark.parametrize("name, duration, skip", [("nominal", 120.0, 0.0), ("dynamic", 400.0, 200.0)])
 def test_estimators_on_the_plant(name, duration, skip):
-    p = plant.CubeSatPlant(**scenarios.scenario(name))
+    p = plant.CubeSatPlant(**scenario(name))
     regime = DYNAMIC if name == "dynamic" else NOMINAL
     cores = {"discretization": Discretization(), "extrapolation": Extrapolation(), "propagation": Propagation(),
              "USQUE": Usque(tuning=CONSISTENT, regime=regime), "USQUESD": Usquesd(tuning=CONSISTENT, regime=regime)}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from plant_src.plant import OUTPUTS, CubeSatPlant
-from plant_src.scenarios import scenario
+from orchestrator.paper import scenario
 
 DURATION_S = 12.0
 H_S = 0.005

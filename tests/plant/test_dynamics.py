@@ -17,7 +17,7 @@ def _torque_free(n_substeps, t_end=800.0):
 def _invariants(p, q, w):
     from lct_common.attitude import attitude_matrix
 
-    inertia = p.inertia
+    inertia = p.p.inertia
     energy = 0.5 * w @ inertia @ w
     h_n = attitude_matrix(q).T @ (inertia @ w)  # inertial momentum vector
     return energy, h_n
@@ -44,7 +44,7 @@ def test_torque_free_conservation_and_step_halving():
 def test_torque_output_is_M_of_eq14():
     """I dw/dt + w x I w = M, checked by central differences of omega_true (1 ms steps)."""
     p = CubeSatPlant(omega0=[0.05, -0.03, 0.04], control_mode=1, n_substeps=5)
-    inertia = p.inertia
+    inertia = p.p.inertia
     p.run(30.3, 0.001, record=())  # away from a control update (they are at whole seconds)
     w = []
     m = []
@@ -118,5 +118,6 @@ def test_random_blocks_refill_without_overrun_and_independent_of_the_step(monkey
         p = CubeSatPlant(seed=11, control_mode=1)
         for _ in range(int(round(12.0 / h))):
             p.advance(h)
-            assert p.ist[1] >= 0 and p.ist[2] <= len(p.rnd_lct) and p.ist[3] <= len(p.rnd_adcs)
+            st = p.st[0]
+            assert 0 <= st["row_lct"] <= len(p.rnd_lct) and 0 <= st["row_adcs"] <= len(p.rnd_adcs)
         np.testing.assert_array_equal(p.out, ref.out)

@@ -11,7 +11,7 @@ from fmpy.validation import validate_fmu
 
 # imported before the build: orchestrator.build imports the FMU script from a temporary staging
 # folder and leaves that folder's packages in sys.modules, so later first imports would fail
-from plant_src.scenarios import SCENARIOS
+from orchestrator.paper import REGIMES, scenario
 
 pytestmark = pytest.mark.fmu
 
@@ -168,7 +168,7 @@ def test_bad_parameter_is_an_error_not_a_crash(unzipped):
 def test_scenario_parameters_are_fmu_parameters(fmu_path):
     md = read_model_description(fmu_path)
     names = {x.name for x in md.modelVariables if x.causality == "parameter"}
-    for sc in SCENARIOS.values():
+    for sc in map(scenario, REGIMES):
         for k, v in sc.items():
             assert (
                 (k in names)

@@ -8,7 +8,6 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from plant_src import kernel as K
 from plant_src.fmu.cubesat_plant_fmu import CubeSatPlant as PlantSlave
 from plant_src.params import PlantParams
 from plant_src.plant import CubeSatPlant
@@ -150,13 +149,11 @@ def test_a_step_that_would_give_a_non_finite_output_is_refused_and_undone():
     assert sl.do_step(0.0, H)
     core = sl.core
     core.x[4] = np.finfo(float).max  # a rate no valid parameter leads to
-    # what a step carries to the next: state, auxiliary state, gyro filters, environment cache
-    kept = np.r_[0:K.FS_WORK, K.FS_ENV:K.FS_ENV + K.N_ENV]
-    fs, ist, before = core.fs[kept].copy(), core.ist.copy(), outputs(sl)
+    # the whole state record (integrated state, sensors, ADCS, environment cache, counters, work space)
+    st, before = core.st.copy(), outputs(sl)
     assert sl.do_step(H, H) is False
     assert "non-finite" in sl.logged[-1] and "as it was before the step" in sl.logged[-1]
-    np.testing.assert_array_equal(core.fs[kept], fs)
-    np.testing.assert_array_equal(core.ist, ist)
+    assert core.st.tobytes() == st.tobytes()
     assert outputs(sl) == before
 
 

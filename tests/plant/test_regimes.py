@@ -7,7 +7,7 @@ from lct_common.attitude import attitude_matrix, error_angles
 from plant_src.adcs import pointing_error, wahba_svd
 from plant_src.params import PlantParams
 from plant_src.plant import CubeSatPlant
-from plant_src.scenarios import STOP_TIME, scenario
+from orchestrator.paper import scenario, stop_time_s
 
 
 def test_wahba_svd_recovers_the_attitude():
@@ -34,7 +34,7 @@ def test_pointing_error_is_eq16_for_small_rotations():
 
 def test_nominal_regime_pointing_and_knowledge():
     p = CubeSatPlant(**scenario("nominal"))
-    ts, rec = p.run(STOP_TIME, 0.005, record=("eps_adcs", "q_true", "q_det"))
+    ts, rec = p.run(stop_time_s(), 0.005, record=("eps_adcs", "q_true", "q_det"))
     after = ts >= 200.0
     rmse_deg = np.degrees(np.sqrt(np.mean(rec["eps_adcs"][after] ** 2, axis=0)))
     print("nominal eps_adcs RMSE after 200 s [deg]:", rmse_deg)
@@ -51,7 +51,7 @@ def test_nominal_regime_pointing_and_knowledge():
 def test_dynamic_regime_detumbles_within_actuator_limits():
     pp = PlantParams(**scenario("dynamic"))
     p = CubeSatPlant(pp)
-    ts, rec = p.run(STOP_TIME, 0.005, record=("omega_true", "h_wheel", "tau_wheel", "m_mtq"))
+    ts, rec = p.run(stop_time_s(), 0.005, record=("omega_true", "h_wheel", "tau_wheel", "m_mtq"))
     w = np.linalg.norm(rec["omega_true"], axis=1)
     assert w[0] > 0.4
     assert np.any(w < 0.01)
@@ -100,3 +100,21 @@ def test_literal_eq4_gains_are_unstable_at_1Hz_and_the_inertia_scaled_ones_are_n
         res[form] = np.degrees(np.sqrt(np.mean(rec["eps_adcs"][ts >= 200] ** 2, axis=0)))
     print("eps RMSE 200-400 s [deg]: literal gains", res[0], "inertia-scaled", res[1])
     assert res[0][2] > 1.0 and res[1].max() < 0.3
+
+
+def test_eps_adcs_is_eq16_of_the_true_attitude_against_lvlh():
+    """The output eps_adcs against an independent Eq. 16: A_BN from scipy's rotation of q_true, A_LN from r_N
+    and the orbit normal of the orbit's elements (a circular orbit's is fixed), 1/2 (A_e^T - A_e)^v."""
+    pp = PlantParams()
+    si, ci = np.sin(pp.inclination), np.cos(pp.inclination)
+    h_hat = np.array([si * np.sin(pp.raan), -si * np.cos(pp.raan), ci])  # P x Q, the orbit normal
+    p = CubeSatPlant(**scenario("nominal"))
+    ts, rec = p.run(5.0, 0.05, record=("eps_adcs", "q_true", "r_N"))
+    for q, r, eps in zip(rec["q_true"], rec["r_N"], rec["eps_adcs"]):
+        a_bn = Rotation.from_quat(q).as_matrix().T  # the passive (frame) rotation of q_BN
+        z_l = -r / np.linalg.norm(r)
+        y_l = -h_hat
+        a_ln = np.array([np.cross(y_l, z_l), y_l, z_l])
+        a_e = a_bn @ a_ln.T
+        m = a_e.T - a_e
+        np.testing.assert_allclose(eps, 0.5 * np.array([m[2, 1], m[0, 2], m[1, 0]]), rtol=0, atol=1e-12)

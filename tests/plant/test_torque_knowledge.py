@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from plant_src.plant import CubeSatPlant
-from plant_src.scenarios import scenario
+from orchestrator.paper import scenario
 
 DURATION_S = 6.0
 H_S = 0.005
