@@ -8,6 +8,11 @@ Prints and writes ``benchmarks/results/bench_plant.json``:
   the same with fmpy's convenience ``getReal(list)`` (which rebuilds the ctypes arrays per call).
 
 Run: ``.venv/bin/python benchmarks/bench_plant.py``
+
+``--against DIR`` (a checkout of another revision, e.g. ``git worktree add .tmp/main-ref main``): the core
+and the FMU of this tree and of DIR, each in a fresh process, alternating (:data:`ROUNDS` rounds), the
+fastest of each kept; prints the per-step times and their ratios and writes
+``benchmarks/results/bench_plant_against.json``.
 """
 
 from __future__ import annotations
@@ -122,7 +127,51 @@ def _best_of(n, fn):
     return best
 
 
+ROUNDS = 3
+"""Rounds of the ``--against`` comparison (each runs both trees' core and FMU once, alternating)."""
+
+_CHILD = (
+    "import json, os, sys; root = sys.argv[1]; sys.path[:0] = [root, root + '/benchmarks']; "
+    "import bench_plant as b; r = b.bench_core() if sys.argv[2] == 'core' else b.bench_fmu(False); "
+    "print('RESULT', json.dumps(r)); sys.stdout.flush(); os._exit(0)"
+)
+
+
+def _child(root: Path, what: str) -> dict:
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(root), what], cwd=root, capture_output=True, text=True,
+                         check=True)
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")][-1]
+    return json.loads(line[len("RESULT "):])
+
+
+def against(other: Path):
+    """This tree's core and FMU per step beside ``other``'s, alternating in one run."""
+    trees = {"this": ROOT, "other": other.resolve()}
+    runs = {f"{k}_{w}": [] for k in trees for w in ("core", "fmu")}
+    for _ in range(ROUNDS):
+        for w in ("core", "fmu"):
+            for k, root in trees.items():
+                runs[f"{k}_{w}"].append(_child(root, w)["us_per_step"])
+    best = {k: min(v) for k, v in runs.items()}
+    res = {"this": str(ROOT), "other": str(trees["other"]), "rounds": ROUNDS, "us_per_step_all": runs,
+           "us_per_step_best": best,
+           "ratio_core_this_over_other": best["this_core"] / best["other_core"],
+           "ratio_fmu_this_over_other": best["this_fmu"] / best["other_fmu"]}
+    for w in ("core", "fmu"):
+        print(f"{w:4s}: this {best['this_' + w]:.2f} us/step, other {best['other_' + w]:.2f} us/step "
+              f"(best of {ROUNDS}, alternating; all: this {runs['this_' + w]}, other {runs['other_' + w]}) "
+              f"-> this/other = {res['ratio_' + w + '_this_over_other']:.3f}")
+    out = ROOT / "benchmarks" / "results" / "bench_plant_against.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=1))
+    print("written", out.relative_to(ROOT))
+
+
 def main():
+    if len(sys.argv) == 3 and sys.argv[1] == "--against":
+        return against(Path(sys.argv[2]))
     res = {
         "stop_time_s": T_END,
         "step_s": H,

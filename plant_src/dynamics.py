@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from lct_common.attitude import rotate_t
 from lct_common.jit import njit
 from plant_src.torques import gravity_gradient_t, magnetic_torque_t

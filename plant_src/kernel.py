@@ -205,21 +205,20 @@ def _finite(s, out):
 
 
 @njit
-def advance(t1, st, bk, pr, surfaces, igrf, rnd_lct, rnd_adcs, out, out_rec, out_bk):
+def advance(t1, st, pr, surfaces, igrf, rnd_lct, rnd_adcs, out, out_rec):
     """Advance the plant from its tick to tick ``t1`` and write the outputs at ``t1``; return 0.
 
-    ``st``: the state record (one element), ``bk`` a record of the same dtype for its backup; ``pr``: the
-    constants; ``out``: the output vector (float64), ``out_rec`` the same memory as an output record,
-    ``out_bk`` room for the outputs' backup. A state that has taken no sample yet takes those of its tick
-    first (t = 0), through the same code as every later sample. If an output at ``t1`` (or the state)
-    would not be finite, the state and the outputs are put back as they were and ``1 + k`` is returned,
-    ``k`` the first non-finite output value (``out.size``: the state). The backup is written here, not by
-    a call: a call that passes the arrays costs more than the copy.
+    ``st``: the state (row 0) and room for its backup (row 1); ``pr``: the constants; ``out``: the output
+    vector (float64), ``out_rec`` the same memory as an output record. A state that has taken no sample
+    yet takes those of its tick first (t = 0), through the same code as every later sample. If an output
+    at ``t1`` (or the state) would not be finite, the state and the outputs are put back as they were and
+    ``1 + k`` is returned, ``k`` the first non-finite output value (``out.size``: the state).
     """
-    bk[0] = st[0]
+    st[1] = st[0]
+    s = st[0]
+    out_bk = st[1].out_backup
     for i in range(out.size):
         out_bk[i] = out[i]
-    s = st[0]
     p = pr[0]
     x = s.x
     work = s.rk4
@@ -256,7 +255,7 @@ def advance(t1, st, bk, pr, surfaces, igrf, rnd_lct, rnd_adcs, out, out_rec, out
     write_outputs(s, p, surfaces, igrf, out_rec[0])
     bad = _finite(s, out)
     if bad:
-        st[0] = bk[0]
+        st[0] = st[1]
         for i in range(out.size):
             out[i] = out_bk[i]
     return bad

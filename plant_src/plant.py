@@ -36,7 +36,6 @@ from plant_src.state import (
     N_RND_LCT,
     OUTPUT_FIELDS,
     OUTPUTS_DTYPE,
-    STATE,
     new_state,
     pack_params,
 )
@@ -81,12 +80,10 @@ class CubeSatPlant:
         self.rnd_lct = self._gen_lct.standard_normal((_BLOCK_LCT, N_RND_LCT))
         self.rnd_adcs = self._gen_adcs.standard_normal((_BLOCK_ADCS, N_RND_ADCS))
         self.st = new_state(p)
-        self._bk = np.zeros(1, STATE)
         self._count = self.st["adcs_count"]  # views of single fields, for the Python side
         self._row_lct = self.st["row_lct"]
         self._row_adcs = self.st["row_adcs"]
         self.out = np.zeros(N_OUT)
-        self._out_bk = np.zeros(N_OUT)
         self._tick = 0
         self._lim = 0
         self._igrf_values = self.igrf.values
@@ -159,8 +156,8 @@ class CubeSatPlant:
         if t1 >= self._lim or n > CHUNK_TICKS:
             self._advance_long(t1)
             return
-        bad = K.advance(t1, self.st, self._bk, self.pr, self.surfaces, self._igrf_values, self.rnd_lct,
-                        self.rnd_adcs, self._out, self._out_rec, self._out_bk)
+        bad = K.advance(t1, self.st, self.pr, self.surfaces, self._igrf_values, self.rnd_lct, self.rnd_adcs,
+                        self._out, self._out_rec)
         if bad:
             raise FloatingPointError(self._nonfinite(bad))
         self._tick = t1
@@ -187,8 +184,8 @@ class CubeSatPlant:
                     t = (self._tick + CHUNK_TICKS) // lct * lct
                 if t >= self._lim:
                     self._prepare(t)
-                bad = K.advance(t, self.st, self._bk, self.pr, self.surfaces, self._igrf_values, self.rnd_lct,
-                                self.rnd_adcs, self._out, self._out_rec, self._out_bk)
+                bad = K.advance(t, self.st, self.pr, self.surfaces, self._igrf_values, self.rnd_lct,
+                                self.rnd_adcs, self._out, self._out_rec)
                 if bad:
                     raise FloatingPointError(self._nonfinite(bad))
                 self._tick = t

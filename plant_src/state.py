@@ -1,9 +1,11 @@
 """The plant kernel's named records: its constants, its state and its outputs, each laid out once here.
 
-Each is a numpy structured dtype; the kernel receives one-element arrays of them and reads the fields by
-name (``st.tau_wheels``, ``pr.inertia``, ``out.eps_adcs``), numba compiling a field access to a fixed
-offset. :func:`pack_params` fills the constants from :class:`~plant_src.params.PlantParams`,
-:func:`new_state` the state; :data:`OUTPUT_FIELDS` is also the order of the FMU's outputs.
+Each is a numpy structured dtype; the kernel receives arrays of them and reads the fields by name
+(``st.tau_wheels``, ``pr.inertia``, ``out.eps_adcs``), numba compiling a field access to a fixed offset.
+A record array costs a kernel call about 1 us to pass (a plain array 0.1 us), so the state and its
+backup are one array of two. :func:`pack_params` fills the constants from
+:class:`~plant_src.params.PlantParams`, :func:`new_state` the state; :data:`OUTPUT_FIELDS` is also the
+order of the FMU's outputs.
 """
 
 from __future__ import annotations
@@ -49,27 +51,6 @@ PARAMS = np.dtype(
 )
 """The plant's constants (set at construction)."""
 
-STATE = np.dtype(
-    [
-        # carried from step to step (saved and put back by a failed step)
-        ("x", F8, (N_X,)), ("xg", F8, (3, 4)),  # integrated state; LCT gyro filter states per axis
-        ("tau_wheels", F8, (N_WHEELS,)), ("tau_wheels_cmd", F8, (N_WHEELS,)), ("m_mtq", F8, (3,)),
-        ("q_det", F8, (4,)), ("omega_det", F8, (3,)), ("q_adcs", F8, (4,)), ("omega_adcs", F8, (3,)),
-        ("n_vectors", F8), ("b_prev", F8, (3,)), ("w_lct_prev", F8, (3,)), ("noise_prev", F8, (3,)),
-        ("omega_gyro", F8, (3,)), ("b_magn", F8, (3,)),
-        ("tick", I8), ("adcs_count", I8), ("row_lct", I8), ("row_adcs", I8), ("have_b_prev", I8),
-        ("started", I8),
-        # environment at env_tick (a cache: computed once per tick), also carried
-        ("env_tick", I8), ("r_n", F8, (3,)), ("v_n", F8, (3,)), ("b_n", F8, (3,)), ("sun_n", F8, (3,)),
-        ("eclipse", F8), ("tau_slow", F8, (3,)), ("tau_slow_ok", I8),
-        # work space, written before it is read
-        ("rk4", F8, (5, N_X)), ("a_bn", F8, (3, 3)), ("a_ln", F8, (3, 3)), ("v1", F8, (3,)), ("v2", F8, (3,)),
-        ("v3", F8, (3,)),
-    ],
-    align=True,
-)
-"""The plant's state, and the kernel's work space."""
-
 OUTPUT_FIELDS = (
     # name, size, unit, description
     ("q_true", 4, "-", "true attitude q_BN, scalar-last"),
@@ -105,6 +86,28 @@ OUTPUT_FIELDS = (
 OUTPUTS_DTYPE = np.dtype([(name, F8) if n == 1 else (name, F8, (n,)) for name, n, _, _ in OUTPUT_FIELDS])
 """The outputs as one record over a float64 vector (no padding: every field is float64)."""
 N_OUT = OUTPUTS_DTYPE.itemsize // 8
+STATE = np.dtype(
+    [
+        # carried from step to step (saved and put back by a failed step)
+        ("x", F8, (N_X,)), ("xg", F8, (3, 4)),  # integrated state; LCT gyro filter states per axis
+        ("tau_wheels", F8, (N_WHEELS,)), ("tau_wheels_cmd", F8, (N_WHEELS,)), ("m_mtq", F8, (3,)),
+        ("q_det", F8, (4,)), ("omega_det", F8, (3,)), ("q_adcs", F8, (4,)), ("omega_adcs", F8, (3,)),
+        ("n_vectors", F8), ("b_prev", F8, (3,)), ("w_lct_prev", F8, (3,)), ("noise_prev", F8, (3,)),
+        ("omega_gyro", F8, (3,)), ("b_magn", F8, (3,)),
+        ("tick", I8), ("adcs_count", I8), ("row_lct", I8), ("row_adcs", I8), ("have_b_prev", I8),
+        ("started", I8),
+        # environment at env_tick (a cache: computed once per tick), also carried
+        ("env_tick", I8), ("r_n", F8, (3,)), ("v_n", F8, (3,)), ("b_n", F8, (3,)), ("sun_n", F8, (3,)),
+        ("eclipse", F8), ("tau_slow", F8, (3,)), ("tau_slow_ok", I8),
+        # work space, written before it is read
+        ("rk4", F8, (5, N_X)), ("a_bn", F8, (3, 3)), ("a_ln", F8, (3, 3)), ("v1", F8, (3,)), ("v2", F8, (3,)),
+        ("v3", F8, (3,)), ("out_backup", F8, (N_OUT,)),
+    ],
+    align=True,
+)
+"""The plant's state, and the kernel's work space. The plant holds two: its state (row 0) and the backup
+of it a step keeps to undo itself (row 1)."""
+
 N_RND_LCT = 6
 """Normal draws per LCT sample: gyro noise (3), magnetometer noise (3)."""
 N_RND_ADCS = 22
@@ -153,15 +156,17 @@ def pack_params(p: PlantParams, gyro_bias_adcs: np.ndarray) -> np.ndarray:
     r["gyro_phi"], r["gyro_g0"], r["gyro_g1"], r["gyro_gn"] = gyro_discretisation(
         p.lct_period, p.gyro_wn, p.gyro_zeta, 2 * math.pi * p.gyro_lpf_hz, p.gyro_lpf_zeta, counts_per_rads
     )
-    r["control_mode"], r["gain_form"], r["adcs_knowledge"] = int(p.control_mode), int(p.gain_form), int(p.adcs_knowledge)
+    r["control_mode"], r["gain_form"] = int(p.control_mode), int(p.gain_form)
+    r["adcs_knowledge"] = int(p.adcs_knowledge)
     r["disturbances"], r["torque_knowledge"] = int(bool(p.disturbances)), int(p.torque_knowledge)
     r["lct_ticks"], r["adcs_ticks"], r["sub_ticks"] = lct, adcs, lct // int(p.n_substeps)
     return rec
 
 
 def new_state(p: PlantParams) -> np.ndarray:
-    """The state before the t = 0 samples (one :data:`STATE` record): the initial attitude and rate."""
-    rec = np.zeros(1, STATE)
+    """The state before the t = 0 samples (row 0 of two :data:`STATE` records, row 1 the room for the
+    backup): the initial attitude and rate."""
+    rec = np.zeros(2, STATE)
     s = rec[0]
     s["x"][:4] = quat_normalize(np.asarray(p.q0, dtype=float))
     s["x"][4:7] = np.asarray(p.omega0, dtype=float)

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 import plant_src.plant as plant  # noqa: E402
-from orchestrator.paper import scenario  # noqa: E402
 from estimator_src.discretization import Discretization
 from estimator_src.extrapolation import Extrapolation
 from estimator_src.propagation import Propagation
@@ -16,6 +15,7 @@ from estimator_src.tuning import CONSISTENT, DYNAMIC, NOMINAL
 from estimator_src.usque import Usque
 from estimator_src.usquesd import Usquesd
 from lct_common.attitude import error_angles
+from orchestrator.paper import scenario  # noqa: E402
 
 H = 0.005
 INPUTS = ("omega_gyro", "b_magn", "b_ref", "q_adcs", "omega_adcs", "torque")

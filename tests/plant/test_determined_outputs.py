@@ -8,8 +8,8 @@ switch only chooses what ``q_adcs``/``omega_adcs`` carry. The study system relie
 import numpy as np
 import pytest
 
-from plant_src.plant import OUTPUTS, CubeSatPlant
 from orchestrator.paper import scenario
+from plant_src.plant import OUTPUTS, CubeSatPlant
 
 DURATION_S = 12.0
 H_S = 0.005

@@ -149,11 +149,12 @@ def test_a_step_that_would_give_a_non_finite_output_is_refused_and_undone():
     assert sl.do_step(0.0, H)
     core = sl.core
     core.x[4] = np.finfo(float).max  # a rate no valid parameter leads to
-    # the whole state record (integrated state, sensors, ADCS, environment cache, counters, work space)
-    st, before = core.st.copy(), outputs(sl)
+    # the whole state record (integrated state, sensors, ADCS, environment cache, counters, work space;
+    # row 1 is the backup the step keeps)
+    st, before = core.st[0].copy(), outputs(sl)
     assert sl.do_step(H, H) is False
     assert "non-finite" in sl.logged[-1] and "as it was before the step" in sl.logged[-1]
-    assert core.st.tobytes() == st.tobytes()
+    assert core.st[0].tobytes() == st.tobytes()
     assert outputs(sl) == before
 
 

@@ -4,10 +4,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lct_common.attitude import attitude_matrix, error_angles
+from orchestrator.paper import scenario, stop_time_s
 from plant_src.adcs import pointing_error, wahba_svd
 from plant_src.params import PlantParams
 from plant_src.plant import CubeSatPlant
-from orchestrator.paper import scenario, stop_time_s
 
 
 def test_wahba_svd_recovers_the_attitude():

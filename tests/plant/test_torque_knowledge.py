@@ -7,8 +7,8 @@ torque, no wheel torque error); 2 zero. The motion itself must not depend on it.
 import numpy as np
 import pytest
 
-from plant_src.plant import CubeSatPlant
 from orchestrator.paper import scenario
+from plant_src.plant import CubeSatPlant
 
 DURATION_S = 6.0
 H_S = 0.005
