@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from lct_common.attitude import attitude_matrix
+from lct_common.attitude import R_LCT_B, attitude_matrix  # R_LCT_B: paper Eq. 1 (tests/foundation pins it)
 from plant_src.plant import CubeSatPlant
 
 DPS = math.pi / 180.0
@@ -59,8 +59,7 @@ def test_gyro_saturates_at_250_dps_and_passes_a_constant_rate_in_the_lct_frame()
 def test_magnetometer_noise_quantisation_range():
     p, ts, rec = _record(400.0, omega0=[0.0, 0.0, 0.0])
     # the true field in LCT axes at each sample, from b_ref and the attitude (Eq. 5)
-    r = np.diag([-1.0, -1.0, 1.0])
-    true_l = np.array([r @ attitude_matrix(q) @ b for q, b in zip(rec["q_true"], rec["b_ref"])])
+    true_l = np.array([R_LCT_B @ attitude_matrix(q) @ b for q, b in zip(rec["q_true"], rec["b_ref"])])
     res = rec["b_magn"][1:] - true_l[1:]
     sigma = math.sqrt(20e-9**2 + 26e-9**2 / 12)  # white noise plus uniform quantisation error
     print("magnetometer residual std [nT]:", res.std(axis=0) * 1e9, "expected", sigma * 1e9)

@@ -22,7 +22,7 @@ from plant_src.environment import (
 )
 from plant_src.orbit import orbit_basis, orbit_rv
 from plant_src.params import MU_EARTH, R_EARTH, PlantParams
-from plant_src.torques import drag_torque, gravity_gradient, srp_torque
+from plant_src.torques import drag_torque, gravity_gradient, magnetic_torque, srp_torque
 
 
 def test_gravity_gradient_closed_form_at_random_attitudes():
@@ -42,7 +42,7 @@ def test_gravity_gradient_closed_form_at_random_attitudes():
         got = gravity_gradient(r_b, inertia, MU_EARTH)
         assert np.linalg.norm(got - expected) <= 1e-12 * np.linalg.norm(expected)
         worst = max(worst, np.linalg.norm(got - expected) / np.linalg.norm(expected))
-        # the copy inlined in the dynamics: I domega/dt = tau_gg at rest, no wheels, no dipole
+        # the dynamics' gravity gradient (the same function): I domega/dt = tau_gg at rest, no wheels, no dipole
         x = np.r_[q, np.zeros(3), np.zeros(4)]
         dx = np.empty(11)
         derivative(
@@ -61,6 +61,24 @@ def test_gravity_gradient_closed_form_at_random_attitudes():
         )
         assert np.linalg.norm(inertia @ dx[4:7] - expected) <= 1e-12 * np.linalg.norm(expected)
     print("gravity gradient: worst relative error over 200 attitudes", worst)
+
+
+def test_magnetic_torque_is_m_cross_b_also_in_the_dynamics():
+    """tau = m x b (numpy's cross product as the reference), alone and as the dynamics apply it: at rest,
+    without gravity gradient and wheels, I domega/dt = m x b_B for the field b_B = A(q) b_N."""
+    p = PlantParams()
+    inertia = p.inertia
+    rng = np.random.default_rng(11)
+    for q in Rotation.random(50, random_state=4).as_quat():
+        m = rng.normal(size=3) * 0.1
+        b_n = rng.normal(size=3) * 3e-5
+        b_b = attitude_matrix(q) @ b_n
+        expected = np.cross(m, b_b)
+        np.testing.assert_allclose(magnetic_torque(m, b_b), expected, rtol=1e-15, atol=1e-22)
+        dx = np.empty(11)
+        derivative(np.r_[q, np.zeros(7)], inertia, np.linalg.inv(inertia), p.wheel_axes(), np.zeros(4),
+                   np.zeros(3), m, np.full(3, p.semi_major_axis), b_n, 0.0, True, dx)
+        assert np.linalg.norm(inertia @ dx[4:7] - expected) <= 1e-12 * np.linalg.norm(expected)
 
 
 def test_gravity_gradient_magnitude_for_this_cubesat():
