@@ -9,9 +9,10 @@ Prints and writes ``benchmarks/results/bench_plant.json``:
 
 Run: ``.venv/bin/python benchmarks/bench_plant.py``
 
-``--against DIR`` (a checkout of another revision, e.g. ``git worktree add .tmp/main-ref main``): the core
-and the FMU of this tree and of DIR, each in a fresh process, alternating (:data:`ROUNDS` rounds), the
-fastest of each kept; prints the per-step times and their ratios and writes
+``--against DIR`` (a checkout of another revision with its FMUs built, e.g. ``git worktree add
+.tmp/main-ref main`` then ``lctsim build`` there): the core and the FMU of this tree beside DIR's, one
+process per tree, in interleaved batches (:data:`BATCHES`), so that both see the same load of a shared
+machine; prints the per-step times and the median of the batch ratios, writes
 ``benchmarks/results/bench_plant_against.json``.
 """
 
@@ -127,42 +128,97 @@ def _best_of(n, fn):
     return best
 
 
-ROUNDS = 3
-"""Rounds of the ``--against`` comparison (each runs both trees' core and FMU once, alternating)."""
+BATCHES = 40
+"""Batches of the ``--against`` comparison per tree and kind (core, FMU), interleaved."""
+BATCH_STEPS = 2000
+"""5 ms steps per batch."""
 
-_CHILD = (
-    "import json, os, sys; root = sys.argv[1]; sys.path[:0] = [root, root + '/benchmarks']; "
-    "import bench_plant as b; r = b.bench_core() if sys.argv[2] == 'core' else b.bench_fmu(False); "
-    "print('RESULT', json.dumps(r)); sys.stdout.flush(); os._exit(0)"
-)
+_CHILD = r"""
+import os, sys, time
+root, kind = sys.argv[1], sys.argv[2]
+sys.path.insert(0, root)
+H = 0.005
+if kind == "core":
+    from plant_src.plant import CubeSatPlant
+
+    p = CubeSatPlant()
+    p.advance_ticks(5000)
+
+    def steps(n):
+        for _ in range(n):
+            p.advance_ticks(5000)
+else:
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
+
+    path = os.path.join(root, "fmus", "CubeSatPlant.fmu")
+    md = read_model_description(path)
+    outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="CubeSatPlant", instanceName="b")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0, stopTime=1e5)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    f.doStep(currentCommunicationPoint=0.0, communicationStepSize=H)
+    vr, val = (fmi2ValueReference * len(outs))(*outs), (fmi2Real * len(outs))()
+    get, comp, do_step = f.fmi2GetReal, f.component, f.fmi2DoStep
+    clock = [H]
+
+    def steps(n):
+        t = clock[0]
+        for _ in range(n):
+            do_step(comp, t, H, 1)
+            get(comp, vr, len(outs), val)
+            t += H
+        clock[0] = t
+print("ready", flush=True)
+for line in sys.stdin:
+    n = int(line)
+    t0 = time.perf_counter()
+    steps(n)
+    print((time.perf_counter() - t0) / n * 1e6, flush=True)
+sys.stdout.flush()
+os._exit(0)
+"""
 
 
-def _child(root: Path, what: str) -> dict:
+def _interleaved(trees: dict, kind: str) -> dict:
+    """Per-step times of ``kind`` (core or FMU) of each tree, one long-lived process per tree, in
+    :data:`BATCHES` batches that alternate between the trees (so both see the same machine load)."""
+    import statistics
     import subprocess
 
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(root), what], cwd=root, capture_output=True, text=True,
-                         check=True)
-    line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")][-1]
-    return json.loads(line[len("RESULT "):])
+    procs = {k: subprocess.Popen([sys.executable, "-c", _CHILD, str(r), kind], cwd=r, text=True,
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE) for k, r in trees.items()}
+    for p in procs.values():
+        assert p.stdout.readline().strip() == "ready"
+    us = {k: [] for k in procs}
+    names = list(procs)
+    for i in range(BATCHES):
+        for k in (names if i % 2 else names[::-1]):
+            procs[k].stdin.write(f"{BATCH_STEPS}\n")
+            procs[k].stdin.flush()
+            us[k].append(float(procs[k].stdout.readline()))
+    for p in procs.values():
+        p.stdin.close()
+        p.wait()
+    ratios = [a / b for a, b in zip(us["this"], us["other"])]
+    return {"us_per_step": us, "min_us": {k: min(v) for k, v in us.items()},
+            "median_us": {k: statistics.median(v) for k, v in us.items()},
+            "median_ratio_this_over_other": statistics.median(ratios)}
 
 
 def against(other: Path):
-    """This tree's core and FMU per step beside ``other``'s, alternating in one run."""
+    """This tree's core and FMU per step beside ``other``'s, in one run (both trees' ``fmus/CubeSatPlant.fmu``
+    built: ``lctsim build``)."""
     trees = {"this": ROOT, "other": other.resolve()}
-    runs = {f"{k}_{w}": [] for k in trees for w in ("core", "fmu")}
-    for _ in range(ROUNDS):
-        for w in ("core", "fmu"):
-            for k, root in trees.items():
-                runs[f"{k}_{w}"].append(_child(root, w)["us_per_step"])
-    best = {k: min(v) for k, v in runs.items()}
-    res = {"this": str(ROOT), "other": str(trees["other"]), "rounds": ROUNDS, "us_per_step_all": runs,
-           "us_per_step_best": best,
-           "ratio_core_this_over_other": best["this_core"] / best["other_core"],
-           "ratio_fmu_this_over_other": best["this_fmu"] / best["other_fmu"]}
-    for w in ("core", "fmu"):
-        print(f"{w:4s}: this {best['this_' + w]:.2f} us/step, other {best['other_' + w]:.2f} us/step "
-              f"(best of {ROUNDS}, alternating; all: this {runs['this_' + w]}, other {runs['other_' + w]}) "
-              f"-> this/other = {res['ratio_' + w + '_this_over_other']:.3f}")
+    res = {"this": str(ROOT), "other": str(trees["other"]), "batches": BATCHES, "batch_steps": BATCH_STEPS}
+    for kind in ("core", "fmu"):
+        r = res[kind] = _interleaved(trees, kind)
+        print(f"{kind:4s}: min this {r['min_us']['this']:.2f} / other {r['min_us']['other']:.2f} us/step, median "
+              f"this {r['median_us']['this']:.2f} / other {r['median_us']['other']:.2f}, median of the batch "
+              f"ratios this/other {r['median_ratio_this_over_other']:.3f} ({BATCHES} interleaved batches of "
+              f"{BATCH_STEPS} steps)")
     out = ROOT / "benchmarks" / "results" / "bench_plant_against.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1))
