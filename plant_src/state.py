@@ -108,6 +108,8 @@ STATE = np.dtype(
 """The plant's state, and the kernel's work space. The plant holds two: its state (row 0) and the backup
 of it a step keeps to undo itself (row 1)."""
 
+WORK_FIELDS = ("rk4", "a_bn", "a_ln", "v1", "v2", "v3", "out_backup")
+""":data:`STATE`'s work space: the fields a step writes before it reads them (the rest it carries)."""
 N_RND_LCT = 6
 """Normal draws per LCT sample: gyro noise (3), magnetometer noise (3)."""
 N_RND_ADCS = 22

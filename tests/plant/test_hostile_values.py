@@ -11,6 +11,7 @@ import pytest
 from plant_src.fmu.cubesat_plant_fmu import CubeSatPlant as PlantSlave
 from plant_src.params import PlantParams
 from plant_src.plant import CubeSatPlant
+from plant_src.state import WORK_FIELDS
 
 H = 0.005
 
@@ -149,12 +150,13 @@ def test_a_step_that_would_give_a_non_finite_output_is_refused_and_undone():
     assert sl.do_step(0.0, H)
     core = sl.core
     core.x[4] = np.finfo(float).max  # a rate no valid parameter leads to
-    # the whole state record (integrated state, sensors, ADCS, environment cache, counters, work space;
-    # row 1 is the backup the step keeps)
+    # every field of the state a step carries to the next (integrated state, sensors, ADCS, environment
+    # cache, counters); not the work space, which a step writes before it reads it
+    carried = [n for n in core.st.dtype.names if n not in WORK_FIELDS]
     st, before = core.st[0].copy(), outputs(sl)
     assert sl.do_step(H, H) is False
     assert "non-finite" in sl.logged[-1] and "as it was before the step" in sl.logged[-1]
-    assert core.st[0].tobytes() == st.tobytes()
+    assert all(np.asarray(core.st[0][n]).tobytes() == np.asarray(st[n]).tobytes() for n in carried)
     assert outputs(sl) == before
 
 
