@@ -8,6 +8,12 @@ Prints and writes ``benchmarks/results/bench_plant.json``:
   the same with fmpy's convenience ``getReal(list)`` (which rebuilds the ctypes arrays per call).
 
 Run: ``.venv/bin/python benchmarks/bench_plant.py``
+
+``--against DIR`` (a checkout of another revision with its FMUs built, e.g. ``git worktree add
+.tmp/main-ref main`` then ``lctsim build`` there): the core and the FMU of this tree beside DIR's, one
+process per tree, in interleaved batches (:data:`BATCHES`), so that both see the same load of a shared
+machine; prints the per-step times and the median of the batch ratios, writes
+``benchmarks/results/bench_plant_against.json``.
 """
 
 from __future__ import annotations
@@ -122,7 +128,106 @@ def _best_of(n, fn):
     return best
 
 
+BATCHES = 40
+"""Batches of the ``--against`` comparison per tree and kind (core, FMU), interleaved."""
+BATCH_STEPS = 2000
+"""5 ms steps per batch."""
+
+_CHILD = r"""
+import os, sys, time
+root, kind = sys.argv[1], sys.argv[2]
+sys.path.insert(0, root)
+H = 0.005
+if kind == "core":
+    from plant_src.plant import CubeSatPlant
+
+    p = CubeSatPlant()
+    p.advance_ticks(5000)
+
+    def steps(n):
+        for _ in range(n):
+            p.advance_ticks(5000)
+else:
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
+
+    path = os.path.join(root, "fmus", "CubeSatPlant.fmu")
+    md = read_model_description(path)
+    outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="CubeSatPlant", instanceName="b")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0, stopTime=1e5)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    f.doStep(currentCommunicationPoint=0.0, communicationStepSize=H)
+    vr, val = (fmi2ValueReference * len(outs))(*outs), (fmi2Real * len(outs))()
+    get, comp, do_step = f.fmi2GetReal, f.component, f.fmi2DoStep
+    clock = [H]
+
+    def steps(n):
+        t = clock[0]
+        for _ in range(n):
+            do_step(comp, t, H, 1)
+            get(comp, vr, len(outs), val)
+            t += H
+        clock[0] = t
+print("ready", flush=True)
+for line in sys.stdin:
+    n = int(line)
+    t0 = time.perf_counter()
+    steps(n)
+    print((time.perf_counter() - t0) / n * 1e6, flush=True)
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def _interleaved(trees: dict, kind: str) -> dict:
+    """Per-step times of ``kind`` (core or FMU) of each tree, one long-lived process per tree, in
+    :data:`BATCHES` batches that alternate between the trees (so both see the same machine load)."""
+    import statistics
+    import subprocess
+
+    procs = {k: subprocess.Popen([sys.executable, "-c", _CHILD, str(r), kind], cwd=r, text=True,
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE) for k, r in trees.items()}
+    for p in procs.values():
+        assert p.stdout.readline().strip() == "ready"
+    us = {k: [] for k in procs}
+    names = list(procs)
+    for i in range(BATCHES):
+        for k in (names if i % 2 else names[::-1]):
+            procs[k].stdin.write(f"{BATCH_STEPS}\n")
+            procs[k].stdin.flush()
+            us[k].append(float(procs[k].stdout.readline()))
+    for p in procs.values():
+        p.stdin.close()
+        p.wait()
+    ratios = [a / b for a, b in zip(us["this"], us["other"])]
+    return {"us_per_step": us, "min_us": {k: min(v) for k, v in us.items()},
+            "median_us": {k: statistics.median(v) for k, v in us.items()},
+            "median_ratio_this_over_other": statistics.median(ratios)}
+
+
+def against(other: Path):
+    """This tree's core and FMU per step beside ``other``'s, in one run (both trees' ``fmus/CubeSatPlant.fmu``
+    built: ``lctsim build``)."""
+    trees = {"this": ROOT, "other": other.resolve()}
+    res = {"this": str(ROOT), "other": str(trees["other"]), "batches": BATCHES, "batch_steps": BATCH_STEPS}
+    for kind in ("core", "fmu"):
+        r = res[kind] = _interleaved(trees, kind)
+        print(f"{kind:4s}: min this {r['min_us']['this']:.2f} / other {r['min_us']['other']:.2f} us/step, median "
+              f"this {r['median_us']['this']:.2f} / other {r['median_us']['other']:.2f}, median of the batch "
+              f"ratios this/other {r['median_ratio_this_over_other']:.3f} ({BATCHES} interleaved batches of "
+              f"{BATCH_STEPS} steps)")
+    out = ROOT / "benchmarks" / "results" / "bench_plant_against.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=1))
+    print("written", out.relative_to(ROOT))
+
+
 def main():
+    if len(sys.argv) == 3 and sys.argv[1] == "--against":
+        return against(Path(sys.argv[2]))
     res = {
         "stop_time_s": T_END,
         "step_s": H,
