@@ -86,24 +86,41 @@ def system_components(system: Path, parameter_set: str | None, components) -> li
     return [c.name for c in plan.components]
 
 
-def metrics_of(data, window_s: float, keep=None) -> dict:
-    """Every metric of a recorded run, flat: ``<estimator>.<metric>`` and the mean body rate."""
+NOT_RESET = ("without its 1 Hz reset an ADCS-update estimator has no measurement: discretization holds q0, "
+             "extrapolation stays at q0, propagation integrates the gyro open loop from q0, so its error is "
+             "set by q0 and the window, not by the estimator")
+RESET_FILTER = ("Table 3 and Figure 9 describe runs without reset: with the 1 Hz reset the filter's attitude is "
+                "replaced every second, so its convergence time and dp_norm say nothing of its convergence")
+
+
+def metrics_of(data, window_s: float, keep=None, resets=None) -> dict:
+    """Every metric of a recorded run, flat: ``<estimator>.<metric>`` and the mean body rate.
+
+    ``resets``: component -> its ``reset`` start value (missing or None: reset, the systems' default).
+    A meaningless figure is NaN (the report says why): every metric of an estimator other than
+    the filters run without reset (:data:`NOT_RESET`), %θ when discretization is not reset, and
+    the convergence time and RMSE of ``dp_norm`` of a filter run with reset (:data:`RESET_FILTER`).
+    """
     import numpy as np
 
     from orchestrator import metrics
 
+    resets = resets or {}
+    on = {c: resets.get(c) is not False for c in data.components()}
+    nan = float("nan")
     t = data.col("time")
     m = metrics.window_mask(t, window_s)
     w = data.block("plant.omega_true", 3)
     row = {"mean_body_rate_rad_s": float(np.linalg.norm(w[m], axis=1).mean())}
     est = [c for c in data.components() if c != "plant" and data.has(f"{c}.q_hat[4]")]
-    for e, r in metrics.table4(data, est, window_s).items():
-        for k in ("rmse_theta_deg", "rmse_q_err_norm", "percent_theta", "max_theta_deg"):
-            row[f"{e}.{k}"] = r[k]
     filt = [e for e in est if data.has(f"{e}.dp_norm")]
+    for e, r in metrics.table4(data, est, window_s).items():
+        blank = e not in filt and not on[e]
+        for k in ("rmse_theta_deg", "rmse_q_err_norm", "percent_theta", "max_theta_deg"):
+            row[f"{e}.{k}"] = nan if blank or (k == "percent_theta" and not on.get("discretization", False)) else r[k]
     for f, r in metrics.table3(data, filt, window_s).items():
-        row[f"{f}.rmse_dp_norm_deg"] = r["rmse_dp_norm_deg"]
-        row[f"{f}.convergence_time_s"] = r["convergence_time_s"]
+        row[f"{f}.rmse_dp_norm_deg"] = nan if on[f] else r["rmse_dp_norm_deg"]
+        row[f"{f}.convergence_time_s"] = nan if on[f] else r["convergence_time_s"]
     if keep:
         row = {k: v for k, v in row.items() if k == "mean_body_rate_rad_s" or k.rpartition(".")[2] in keep}
     return row
@@ -138,7 +155,9 @@ def run_one(run: dict, job: dict) -> dict:
         if outcome.status != "ok":
             row.update(status="failed", error=str(outcome.error or outcome.status))
             return row
-        row.update(metrics_of(RunData.open(path), job["window_s"], job.get("metrics")))
+        data = RunData.open(path)
+        resets = {c: spec.reset_of(run["overrides"], c) for c in data.components()}
+        row.update(metrics_of(data, job["window_s"], job.get("metrics"), resets))
         if job.get("record"):
             dest = Path(job["out"]) / "runs"
             dest.mkdir(parents=True, exist_ok=True)

@@ -23,6 +23,7 @@ A campaign file (TOML) names::
     [factors]                           # COMPONENT.VARIABLE (a start value) or a plain label
     regime = ["dynamic", "nominal"]     # a list: its values (crossed with every other list)
     "*.tuning" = [0, 1]
+    "usque,usquesd.reset" = [true, false]   # one factor, the same value for several components
     "plant.mag_noise" = { uniform = [5e-9, 5e-8] }      # lhs only: uniform, loguniform
     rate = { loguniform = [0.001, 0.3] }
 
@@ -31,8 +32,10 @@ A campaign file (TOML) names::
 
 A label factor (no dot) is recorded in the table and usable in ``parameter_set`` and ``[derived]``;
 a ``COMPONENT.VARIABLE`` factor is a start value, checked against the FMU's model description
-like ``lctsim run --set``. A run's key is the SHA-256 of everything that determines its numbers
-(the system file's own hash, the parameter set, every start value, the times and the columns).
+like ``lctsim run --set``; its COMPONENT may be ``*`` (every component that has the variable) or
+a comma-separated list of components that all take the value. A run's key is the SHA-256 of
+everything that determines its numbers (the system file's own hash, the parameter set, every
+start value, the times and the columns).
 """
 
 from __future__ import annotations
@@ -158,8 +161,8 @@ def load(path: Path, out: Path | None = None) -> Campaign:
     fixed = dict(d.get("set", {}))
     for name in list(fixed) + [f for f in factors if "." in f]:
         comp, _, var = name.partition(".")
-        if not comp or not var:
-            raise CampaignError(f"{path}: {name!r} is not COMPONENT.VARIABLE")
+        if not var or not all(comp.split(",")):
+            raise CampaignError(f"{path}: {name!r} is not COMPONENT.VARIABLE (or COMPONENT,COMPONENT.VARIABLE)")
     out = out or _resolve(base, d.get("output", f"../results/campaigns/{path.stem}"))
     return Campaign(path, text, _resolve(base, d["system"]), Path(out), duration, window, d.get("parameter_set"),
                     d.get("components"), d.get("metrics"), bool(d.get("record", False)), design, fixed, factors,
@@ -240,18 +243,15 @@ def runs(c: Campaign, system_hash: str, outputs: list[str] | None) -> list[Run]:
         values = dict(p)
         overrides: dict = {}
         for name, v in c.fixed.items():
-            comp, _, var = name.partition(".")
-            overrides.setdefault(comp, {})[var] = v
+            _set(overrides, name, v)
         for name, v in p.items():
             if "." in name:
-                comp, _, var = name.partition(".")
-                overrides.setdefault(comp, {})[var] = v
+                _set(overrides, name, v)
         env = {k.replace(".", "_"): v for k, v in p.items() if isinstance(v, int | float) and not isinstance(v, bool)}
         env.update({k: v for k, v in p.items() if isinstance(v, int | float) and not isinstance(v, bool)})
         for name, expr in c.derived.items():
             x = _expr(expr, env, f"{c.path}: derived {name!r}")
-            comp, _, var = name.partition(".")
-            overrides.setdefault(comp, {})[var] = x
+            _set(overrides, name, x)
             values[name] = x
         ps = c.parameter_set.format(**p) if c.parameter_set else None
         ident = {"system": system_hash, "parameter_set": ps, "overrides": overrides, "duration_s": c.duration_s,
@@ -262,6 +262,21 @@ def runs(c: Campaign, system_hash: str, outputs: list[str] | None) -> list[Run]:
     if len(set(keys)) != len(keys):
         raise CampaignError(f"{c.path}: the design repeats a run (two points give the same parameter set)")
     return out
+
+
+def _set(overrides: dict, name: str, value) -> None:
+    """``COMPONENT.VARIABLE`` (COMPONENT: a name, ``*`` or ``a,b``) = value into ``overrides``."""
+    comps, _, var = name.partition(".")
+    for comp in comps.split(","):
+        overrides.setdefault(comp.strip(), {})[var] = value
+
+
+def reset_of(overrides: dict, component: str) -> bool | None:
+    """The ``reset`` start value a run gives ``component`` (None: the parameter set's)."""
+    for key in (component, "*"):
+        if "reset" in overrides.get(key, {}):
+            return bool(overrides[key]["reset"])
+    return None
 
 
 def _plain(x):
