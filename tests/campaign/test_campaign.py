@@ -67,7 +67,39 @@ def test_reference_is_complete_and_physical(reference):
     assert (reference["mean_body_rate_rad_s"] > 0.1).all()
 
 
+class _TaskLog:
+    """Worker plugin: a marker file when a task starts executing on the worker and when it ends
+    (``<dask key>@<worker port>.start`` / ``.done``): the worker's own log of what it ran."""
+
+    name = "test-task-log"
+
+    def __init__(self, folder: str):
+        self.folder, self.port = folder, ""
+
+    def setup(self, worker):
+        self.port = worker.address.rsplit(":", 1)[1]
+
+    def teardown(self, worker):
+        pass
+
+    def transition(self, key, start, finish, **kwargs):
+        if finish == "executing":
+            Path(self.folder, f"{key}@{self.port}.start").touch()
+        elif start == "executing":
+            Path(self.folder, f"{key}@{self.port}.done").touch()
+
+
+def _marks(folder: Path, suffix: str) -> set[tuple[str, str]]:
+    return {tuple(p.name[: -len(suffix)].split("@")) for p in folder.glob(f"*{suffix}")}
+
+
 def test_cluster_over_tcp_survives_a_killed_worker(system, reference, tmp_path):
+    """A worker is killed while it runs a campaign's run (its own task log says the run started
+    there and never ended); the scheduler gives that run to the other worker, which runs it
+    again; the table holds every run once and equals the LocalCluster's."""
+    import cloudpickle
+    from distributed import Client, WorkerPlugin
+
     sched_file = tmp_path / "scheduler.json"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
@@ -86,33 +118,48 @@ def test_cluster_over_tcp_survives_a_killed_worker(system, reference, tmp_path):
                                      "--no-dashboard", "--local-directory", str(tmp_path / f"w{k}")], env=env,
                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for k in range(2)]
         procs += workers
-        from distributed import Client
-
         client = Client(address, timeout="30s")
         client.wait_for_workers(2, timeout=60)
+        port = {pid: a.rsplit(":", 1)[1] for a, pid in client.run(os.getpid).items()}
+        victim, survivor = port[workers[1].pid], port[workers[0].pid]
+        log = tmp_path / "tasklog"
+        log.mkdir()
+        cloudpickle.register_pickle_by_value(sys.modules[__name__])
+        try:
+            client.register_plugin(type("TaskLog", (_TaskLog, WorkerPlugin), {})(str(log)), name=_TaskLog.name)
+        finally:
+            cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
         c = spec.load(_campaign(tmp_path, system, "tcp"))
         out = {}
         th = threading.Thread(target=lambda: out.update(engine.execute(c, client, show_progress=False)))
         th.start()
-        rows = c.out / "rows"
         t0 = time.time()
-        while not (rows.exists() and len(list(rows.glob("*.json"))) >= 1) and time.time() - t0 < 120:
-            time.sleep(0.05)
-        busy = client.processing()  # both workers hold a run now: kill the second one mid-run
-        victim = workers[1]
-        victim.send_signal(signal.SIGKILL)
-        victim.wait()
+        while time.time() - t0 < 120:   # until the victim is in the middle of a run
+            running = {k for k, w in _marks(log, ".start") - _marks(log, ".done") if w == victim}
+            if running:
+                break
+            time.sleep(0.02)
+        workers[1].send_signal(signal.SIGKILL)
+        workers[1].wait()
         th.join(timeout=300)
         client.close()
         assert not th.is_alive()
-        assert len(list(rows.glob("*.json"))) < N_RUNS or any(busy.values())
-        got = _comparable(out["table"])
+        # the run the victim had started never ended there ...
+        cut = {k for k, w in _marks(log, ".start") - _marks(log, ".done") if w == victim}
+        assert cut, "the victim was not running a task when it was killed"
+        assert cut <= running
+        # ... and was started again, and finished, on the survivor
+        assert cut <= {k for k, w in _marks(log, ".done") if w == survivor}
+        got_raw = pd.read_parquet(out["table"])
+        for k in cut:
+            run_key = k.split("-")[1]
+            assert (got_raw["key"] == run_key).sum() == 1
+            assert got_raw.loc[got_raw["key"] == run_key, "worker"].item().endswith(f":{survivor}")
         assert out["ok"] == N_RUNS and out["failed"] == 0
+        got = _comparable(out["table"])
         assert got["key"].is_unique and len(got) == N_RUNS
         pd.testing.assert_frame_equal(got, reference)
-        # the runs that finished after the kill ran on the surviving worker only
-        workers_seen = set(pd.read_parquet(out["table"])["worker"])
-        assert 1 <= len(workers_seen) <= 2
+        assert len(list((c.out / "rows").glob("*.json"))) == N_RUNS
     finally:
         for p in procs:
             if p.poll() is None:
