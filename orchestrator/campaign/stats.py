@@ -104,6 +104,9 @@ def groups(table, cond):
 def regime_of(c, values: dict) -> str | None:
     """The regime of a condition: its ``regime`` factor, or the campaign's fixed parameter set."""
     r = values.get("regime")
+    one = c.factors.get("regime")
+    if r is None and isinstance(one, list) and len(one) == 1:
+        r = one[0]
     if r is None and c.parameter_set and "{" not in c.parameter_set:
         r = c.parameter_set
     return r if r in REGIMES else None
