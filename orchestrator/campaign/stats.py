@@ -286,6 +286,60 @@ def fig_cdf(table, cond, ests, path: Path) -> Path:
     return _save(fig, path)
 
 
+def fig_factors(c, table, cond, ests, path: Path) -> Path | None:
+    """RMSE θ_vect against each sampled (distribution) factor, one panel per factor; None if the
+    campaign samples none."""
+    dists = [k for k, v in c.factors.items() if isinstance(v, dict)]
+    if not dists:
+        return None
+    plt = _pyplot()
+    from matplotlib.lines import Line2D
+
+    fig, axes = plt.subplots(1, len(dists), figsize=(5.0 * len(dists) + 2.0, 4.2), squeeze=False,
+                             layout="constrained")
+    markers = "osD^v<>ph*P"
+    colors = _colors()
+    gs = groups(table, cond)
+    for ax, k in zip(axes[0], dists):
+        for j, (_label, _v, g) in enumerate(gs):
+            for i, e in enumerate(ests):
+                ax.plot(g[k], g[f"{e}.rmse_theta_deg"], markers[j % len(markers)], ms=4,
+                        color=colors[i % len(colors)], alpha=0.8)
+        (dist, _lim), = c.factors[k].items()
+        ax.set_xscale("log" if dist == "loguniform" else "linear")
+        ax.set_yscale("log")
+        unit = _unit(c, k)
+        ax.set_xlabel(f"{k}" + (f" [{unit}]" if unit else ""))
+        ax.set_ylabel("RMSE θ_vect [deg]")
+        ax.grid(True, which="both", alpha=0.3)
+    handles = [Line2D([], [], color=colors[i % len(colors)], marker="o", ls="", label=e) for i, e in enumerate(ests)]
+    handles += [Line2D([], [], color="k", marker=markers[j % len(markers)], ls="", label=label)
+                for j, (label, _v, _g) in enumerate(gs)]
+    fig.legend(handles=handles, fontsize=7, loc="outside right upper")
+    fig.suptitle("RMSE θ_vect against each sampled factor (Latin hypercube)", fontsize=9)
+    return _save(fig, path)
+
+
+def _unit(c, name: str) -> str:
+    """The unit of a ``COMPONENT.VARIABLE`` factor from the system's model description ('' if none)."""
+    comp, _, var = name.partition(".")
+    try:
+        from orchestrator.cosim.ssp_loader import Workspace
+        from orchestrator.master import RunConfig, plan_of
+
+        with Workspace() as ws:
+            plan = plan_of(RunConfig(c.system, components=[comp], stop_time_s=1.0), ws)
+            from fmpy import read_model_description
+
+            comp_ = next(x for x in plan.components if x.name == comp)
+            md = read_model_description(comp_.unzip_dir)
+            v = next(v for v in md.modelVariables if v.name == var)
+            # the project's descriptions end "..., UNIT; valid: ..." (docs/interface.md)
+            return v.unit or (v.description or "").split("; valid")[0].rpartition(", ")[2]
+    except Exception:   # a label factor, a system that cannot be read here: no unit
+        return ""
+
+
 def tenfold(g, e: str):
     """The lowest rate above which every run of ``g`` has %θ(``e``) ≤ 10 % (10× better than
     discretization): ``(rate, how)`` with ``rate`` None if no such rate was measured, the lowest
@@ -437,6 +491,7 @@ def write_report(c) -> Path:
         f1 = fig_box(table, cond, ests, figs / "box_rmse.png")
         f2 = fig_rate(table, cond, ests, figs / "rmse_vs_rate.png")
         f3 = fig_cdf(table, cond, ests, figs / "cdf_rmse.png")
+        f4 = fig_factors(c, table, cond, ests, figs / "rmse_vs_factors.png")
         parts += ["## Figures", "",
                   f"![RMSE θ_vect per estimator and condition]({f1.relative_to(c.out)})", "",
                   "Box plots of RMSE θ_vect per estimator, one panel per condition (log scale).", "",
@@ -445,6 +500,9 @@ def write_report(c) -> Path:
                   "Table 4 values at the rates its discretization errors imply (dotted lines).", "",
                   f"![Empirical CDF]({f3.relative_to(c.out)})", "",
                   "Empirical CDF of RMSE θ_vect, one panel per estimator, one curve per condition.", ""]
+        if f4:
+            parts += [f"![RMSE against the sampled factors]({f4.relative_to(c.out)})", "",
+                      "RMSE θ_vect against each sampled factor of the Latin hypercube, one marker per condition.", ""]
     bad = table[table["status"] != "ok"]
     if len(bad):
         parts += ["## Runs that did not finish", "", "| index | key | status | error |", "|---|---|---|---|"]
