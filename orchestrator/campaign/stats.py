@@ -255,7 +255,7 @@ def fig_rate(table, cond, ests, path: Path) -> Path:
 def fig_cdf(table, cond, ests, path: Path) -> Path:
     """One panel per estimator, one curve per condition (the legend, outside, names the conditions)."""
     plt = _pyplot()
-    from matplotlib.ticker import NullFormatter
+    from matplotlib.ticker import MaxNLocator, NullFormatter
 
     ncol = min(3, len(ests))
     nrow = math.ceil(len(ests) / ncol)
@@ -272,8 +272,14 @@ def fig_cdf(table, cond, ests, path: Path) -> Path:
             if len(x):
                 ax.step(np.r_[x[0], x], np.r_[0.0, np.arange(1, len(x) + 1) / len(x)], where="post",
                         ls=styles[(j // len(colors)) % len(styles)], color=colors[j % len(colors)], label=label)
-        ax.set_xscale("log")
-        ax.xaxis.set_minor_formatter(NullFormatter())   # narrow ranges: no crowded minor labels
+        x = table.loc[table["status"] == "ok", f"{e}.rmse_theta_deg"].to_numpy(float)
+        x = x[np.isfinite(x) & (x > 0)]
+        if len(x) and x.max() / x.min() > 20.0:
+            ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())   # no crowded minor labels
+        else:   # within about a decade a log axis shows one label or none: linear, scientific labels
+            ax.xaxis.set_major_locator(MaxNLocator(4))
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
         ax.set_ylim(0, 1.02)
         ax.set_title(e, fontsize=9)
         ax.set_xlabel("RMSE θ_vect [deg]")
