@@ -102,7 +102,13 @@ def groups(table, cond):
 
 
 def regime_of(c, values: dict) -> str | None:
-    """The regime of a condition: its ``regime`` factor, or the campaign's fixed parameter set."""
+    """The regime of a condition: its ``regime`` factor, or the campaign's fixed parameter set;
+    None where the campaign changes the regime's initial state or control (a rate sweep), which
+    makes the paper's figures of that regime no reference."""
+    moved = [k for k in [*c.fixed, *c.derived, *c.factors]
+             if k.split("[")[0] in ("plant.omega0", "plant.q0", "plant.control_mode")]
+    if moved:
+        return None
     r = values.get("regime")
     one = c.factors.get("regime")
     if r is None and isinstance(one, list) and len(one) == 1:
@@ -386,6 +392,19 @@ def tenfold_rates(table, cond, ests, rates=None) -> list[str]:
     return lines
 
 
+def rate_table_md(table, cond, ests) -> str:
+    """Every run's measured mean rate, RMSE θ_vect of discretization and %θ of the others."""
+    others = [e for e in ests if e != "discretization"]
+    lines = ["| condition | mean rate [rad/s] | discretization RMSE θ_vect [deg] | " +
+             " | ".join(f"{e} %θ [%]" for e in others) + " |", "|---|---|---|" + "---|" * len(others)]
+    for label, _v, g in groups(table, cond):
+        for _, r in g.sort_values("mean_body_rate_rad_s").iterrows():
+            lines.append(f"| {label} | {_fmt(r['mean_body_rate_rad_s'], 3)} | "
+                         f"{_fmt(r.get('discretization.rmse_theta_deg'), 3)} | " +
+                         " | ".join(_fmt(r[f"{e}.percent_theta"], 3) for e in others) + " |")
+    return "\n".join(lines)
+
+
 def spans_rates(table) -> bool:
     """Whether the runs' mean body rates span more than a decade (a rate sweep)."""
     r = table.loc[table["status"] == "ok", "mean_body_rate_rad_s"].to_numpy(float)
@@ -453,8 +472,8 @@ def write_report(c) -> Path:
     if n_ok:
         filt = [e for e in ests if f"{e}.convergence_time_s" in table]
 
-        def with_reset(v, e):
-            return reset_in(c, v, e)
+        def with_reset(v, e):   # conditions where every estimator is reset (the others: next section)
+            return all(reset_in(c, v, x) for x in ests)
 
         def no_reset(v, e):
             return not reset_in(c, v, e)
@@ -493,7 +512,9 @@ def write_report(c) -> Path:
                   ", ".join(f"{r:.3g} rad/s ({k})" for k, r in rates.items()) + ".", ""]
         if spans_rates(table):
             parts += ["Where each estimator is 10× better than discretization (%θ ≤ 10 % in every run at and above "
-                      "the rate), from these runs:", "", *tenfold_rates(table, cond, ests, rates), ""]
+                      "the rate), from these runs:", "", *tenfold_rates(table, cond, ests, rates), "",
+                      "The runs (%θ = RMSE θ_vect as a percentage of discretization's, Eq. 27):", "",
+                      rate_table_md(table, cond, ests), ""]
         f1 = fig_box(table, cond, ests, figs / "box_rmse.png")
         f2 = fig_rate(table, cond, ests, figs / "rmse_vs_rate.png")
         f3 = fig_cdf(table, cond, ests, figs / "cdf_rmse.png")
