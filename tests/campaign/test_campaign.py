@@ -185,8 +185,11 @@ def test_interrupted_campaign_resumes_only_the_missing_runs(system, reference, t
                            capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert f"{len(first)} already done, {N_RUNS - len(first)} to run" in again.stderr
-    for name, text in first.items():   # the runs done before were not run again
+    for name, text in first.items():   # the runs done before were not run again (their wall times, workers kept)
         assert (rows / name).read_text() == text
+    table = pd.read_parquet(tmp_path / "resume" / "runs.parquet")
+    assert set(table["key"]) == {p.stem for p in rows.glob("*.json")} and len(table) == N_RUNS
+    assert (table["attempts"] == 1).all()   # each missing run ran once, none twice
     pd.testing.assert_frame_equal(_comparable(tmp_path / "resume" / "runs.parquet"), reference)
 
 
