@@ -24,6 +24,8 @@ import numpy as np
 
 ESTIMATOR_ORDER = ("discretization", "extrapolation", "propagation", "usque", "usquesd")
 FILTERS = ("usque", "usquesd")
+SHORT = {"discretization": "discr.", "extrapolation": "extrap.", "propagation": "propag.", "usque": "USQUE",
+         "usquesd": "USQUESD"}
 BOOTSTRAP = 2000
 DEG = math.pi / 180.0
 REGIMES = ("dynamic", "nominal")
@@ -212,7 +214,7 @@ def fig_box(table, cond, ests, path: Path) -> Path:
     for ax, (label, _v, g) in zip(axes.flat, gs):
         data = [g[f"{e}.rmse_theta_deg"].dropna().to_numpy() for e in ests]
         ax.boxplot(data, whis=(5, 95))
-        ax.set_xticks(range(1, len(ests) + 1), [e[:6] for e in ests], rotation=45)
+        ax.set_xticks(range(1, len(ests) + 1), [SHORT.get(e, e) for e in ests], rotation=45)
         ax.set_yscale("log")
         ax.set_title(label, fontsize=8)
         ax.grid(True, which="both", alpha=0.3)
