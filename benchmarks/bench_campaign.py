@@ -48,6 +48,7 @@ def one(system: Path, workers: int, runs: int, duration: float, tmp: Path) -> di
     client, cluster = engine.start_client(None, workers)
     try:
         client.wait_for_workers(workers)
+        load_start = os.getloadavg()[0]
         t0 = time.perf_counter()
         res = engine.execute(c, client, show_progress=False, echo=lambda *_: None)
         wall = time.perf_counter() - t0
@@ -58,6 +59,7 @@ def one(system: Path, workers: int, runs: int, duration: float, tmp: Path) -> di
     t = pd.read_parquet(res["table"])
     assert res["ok"] == runs, res
     return {"workers": workers, "wall_s": wall, "runs": runs, "sum_run_wall_s": float(t["wall_time_s"].sum()),
+            "load_average_1min_start_end": [load_start, os.getloadavg()[0]],
             "overhead_per_run_s": (wall * workers - float(t["wall_time_s"].sum())) / runs,
             "peak_memory_per_worker": mem, "table": t.drop(columns=["wall_time_s", "worker", "attempts"])}
 
@@ -88,7 +90,9 @@ def main(argv=None) -> int:
     for r in (r1, r2):
         mem = r["peak_memory_per_worker"]
         print(f"{r['workers']} worker(s): {r['runs']} runs of {args.duration:g} s in {r['wall_s']:.1f} s; "
-              f"scheduling overhead {r['overhead_per_run_s'] * 1e3:.0f} ms per run; peak memory per worker " +
+              f"scheduling overhead {r['overhead_per_run_s'] * 1e3:.0f} ms per run; load average (1 min) "
+              f"{r['load_average_1min_start_end'][0]:.1f} at the start, {r['load_average_1min_start_end'][1]:.1f} "
+              f"at the end; peak memory per worker " +
               ", ".join(f"{m['worker_mb']:.0f} MB (its stepping processes {m['children_mb']:.0f} MB)"
                         for m in mem.values()))
     print(f"speed-up 2 workers / 1 worker: {speedup:.2f} (target >= 1.8); load average at the end "
