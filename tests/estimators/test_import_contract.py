@@ -15,7 +15,7 @@ BIN = Path(sys.executable).parent
 @pytest.fixture(scope="module")
 def project_copy(tmp_path_factory):
     dst = tmp_path_factory.mktemp("contract") / "proj"
-    shutil.copytree(ROOT, dst, ignore=shutil.ignore_patterns(".venv", "fmus", "results", ".git", "__pycache__",
+    shutil.copytree(ROOT, dst, ignore=shutil.ignore_patterns(".venv", ".tmp", "fmus", "results", ".git", "__pycache__",
                                                              "benchmarks", "tests", "docs"))
     return dst
 
