@@ -28,7 +28,7 @@ def test_cores_do_not_import_fmi_packages():
 def test_import_contract_catches_a_violation(tmp_path):
     # The contract is real: a core module that imports pythonfmu breaks it.
     dst = tmp_path / "proj"
-    shutil.copytree(ROOT, dst, ignore=shutil.ignore_patterns(".venv", "fmus", "results", ".git", "__pycache__"))
+    shutil.copytree(ROOT, dst, ignore=shutil.ignore_patterns(".venv", ".tmp", "fmus", "results", ".git", "__pycache__"))
     (dst / "estimator_src" / "leak.py").write_text("import pythonfmu\n")
     proc = subprocess.run([_tool("lint-imports"), "--no-cache"], cwd=dst, capture_output=True, text=True,
                           env={"PYTHONPATH": str(dst), "PATH": str(BIN)})
