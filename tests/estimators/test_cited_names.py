@@ -76,9 +76,11 @@ SNAKE = re.compile(r"\b[a-z][a-z0-9]*(?:_[a-z0-9]+)*_[a-z0-9]{2,}\b(?!\.\w)")
 
 def _known_identifiers() -> set[str]:
     """Every identifier of the code a readme or comment may name bare: the estimator and shared Python
-    (FMU scripts and their variables included) and the native C code outside its comments."""
+    (FMU scripts and their variables included), the plant's (whose parameters, such as
+    ``torque_knowledge``, decide what an estimator receives) and the native C code outside its comments."""
     words = set()
-    for f in [*(ROOT / "estimator_src").rglob("*.py"), *(ROOT / "lct_common").glob("*.py")]:
+    for f in [*(ROOT / "estimator_src").rglob("*.py"), *(ROOT / "lct_common").glob("*.py"),
+              *(ROOT / "plant_src").rglob("*.py")]:
         words |= set(re.findall(r"\w+", f.read_text()))
     for f in SOURCES:
         words |= set(re.findall(r"\w+", re.sub(r"/\*.*?\*/|//[^\n]*", "", f.read_text(), flags=re.S)))
