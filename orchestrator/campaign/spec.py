@@ -241,12 +241,7 @@ def runs(c: Campaign, system_hash: str, outputs: list[str] | None) -> list[Run]:
     out = []
     for i, p in enumerate(points(c)):
         values = dict(p)
-        overrides: dict = {}
-        for name, v in c.fixed.items():
-            _set(overrides, name, v)
-        for name, v in p.items():
-            if "." in name:
-                _set(overrides, name, v)
+        overrides = point_overrides(c, p)
         env = {k.replace(".", "_"): v for k, v in p.items() if isinstance(v, int | float) and not isinstance(v, bool)}
         env.update({k: v for k, v in p.items() if isinstance(v, int | float) and not isinstance(v, bool)})
         for name, expr in c.derived.items():
@@ -262,6 +257,18 @@ def runs(c: Campaign, system_hash: str, outputs: list[str] | None) -> list[Run]:
     if len(set(keys)) != len(keys):
         raise CampaignError(f"{c.path}: the design repeats a run (two points give the same parameter set)")
     return out
+
+
+def point_overrides(c: Campaign, values: dict) -> dict:
+    """The component overrides of one design point: the campaign's fixed ``[set]`` values, then the
+    point's component factors (``comp.var``; the others are not parameters)."""
+    overrides: dict = {}
+    for name, v in c.fixed.items():
+        _set(overrides, name, v)
+    for name, v in values.items():
+        if "." in name:
+            _set(overrides, name, v)
+    return overrides
 
 
 def _set(overrides: dict, name: str, value) -> None:

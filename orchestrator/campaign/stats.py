@@ -122,15 +122,9 @@ def regime_of(c, values: dict) -> str | None:
 
 def reset_in(c, values: dict, component: str) -> bool:
     """Whether ``component`` is reset at 1 Hz in a condition (a factor, a ``[set]`` value, or the default)."""
-    from orchestrator.campaign.spec import _set, reset_of
+    from orchestrator.campaign.spec import point_overrides, reset_of
 
-    ov: dict = {}
-    for name, v in c.fixed.items():
-        _set(ov, name, v)
-    for name, v in values.items():
-        if "." in name:
-            _set(ov, name, v)
-    return reset_of(ov, component) is not False
+    return reset_of(point_overrides(c, values), component) is not False
 
 
 def _fmt(x, digits=4) -> str:
