@@ -25,9 +25,12 @@ simulated sensors' noise and 1 Hz ADCS updates):
   ``hx`` is ``A(q) b_ref``; after the update ``dp`` is folded into the reference and reset. Its
   models are written in plain Python floats;
 - ``versus``: with ``--versus DIR`` (a copy of another version of the repository, e.g. ``git archive main |
-  tar -x -C DIR``), each filter's compiled step (``usque_step``/``usquesd_step``) of this tree and of DIR,
-  from Python and from a compiled loop, in fresh processes taken in turn (this tree, DIR, this tree, ...)
-  so that both see the same machine load; the best of each and their ratio (this tree / DIR);
+  tar -x -C DIR``), each filter's compiled step (``usque_step``/``usquesd_step``: ``kernel`` from Python,
+  ``kernel_compiled`` from a compiled loop) and its FMU's compiled step on the slave's value array (what
+  ``do_step`` runs: ``fmu_step`` from Python after the slave's ``set_real``, ``fmu_step_compiled`` from a
+  compiled loop that writes the inputs) of this tree and of DIR, in fresh processes taken in turn (this
+  tree, DIR, this tree, ...) so that both see the same machine load; the best of each and their ratio
+  (this tree / DIR);
 - ``numba``: time to import a filter module and make its first step in a fresh process with an
   empty numba cache (compilation) and again with the cache filled (cache load), and the first
   ``doStep`` of an FMU loaded in a fresh process (numba cache as earlier runs left it).
@@ -465,6 +468,69 @@ def py_usquesd(st):
     for k in range(n):
         usquesd_step(st, dt, g[k], m[k], b[k], qa[k], wa[k], int(c[k]), tq[k])
 
+# the FMU step (what an FMU's do_step runs): the slave's compiled step on its value array, the inputs put
+# there by the slave's set_real, called from Python as do_step calls it, and from a compiled loop
+import importlib
+from lct_common.fmu_adapter import QUAT_NORM_TOL
+
+def new_slave(name):
+    mod = {{"EstimatorUsque": "estimator_usque_fmu", "EstimatorUsquesd": "estimator_usquesd_fmu"}}[name]
+    sl = getattr(importlib.import_module("estimator_src.fmu." + mod), name)(instance_name="bench")
+    sl.enter_initialization_mode()
+    sl.exit_initialization_mode()
+    vr = {{v.name: v.value_reference for v in sl.vars.values()}}
+    names = [f"{{v}}[{{i}}]" for v, k in (("omega_gyro", 3), ("b_magn", 3), ("b_ref", 3), ("q_adcs", 4),
+                                       ("omega_adcs", 3), ("torque", 3)) for i in range(1, k + 1)]
+    vin = [vr[x] for x in names if x in vr]
+    return sl, vin
+
+def fmu_values(vin):
+    cols = [g, m, b, qa, wa] + ([tq] if len(vin) == 19 else [])
+    return np.ascontiguousarray(np.concatenate(cols, axis=1))
+
+def fmu_py(name):
+    best = math.inf
+    for _ in range(repeat):
+        sl, vin = new_slave(name)
+        kernel, r, state, lay = sl._fast
+        vals = fmu_values(vin).tolist()
+        cl = c.tolist()
+        sr = sl.set_real
+        t0 = time.perf_counter()
+        for k in range(n):
+            sr(vin, vals[k])
+            kernel(r, state, lay, cl[k], dt, QUAT_NORM_TOL)
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+@njit(cache=False)
+def fmu_loop(kernel, r, state, lay, vals, vidx, counts, tol):
+    for k in range(vals.shape[0]):
+        for j in range(vidx.shape[0]):
+            r[vidx[j]] = vals[k, j]
+        kernel(r, state, lay, counts[k], dt, tol)
+
+def fmu_compiled(name):
+    best = math.inf
+    for i in range(repeat + 1):
+        sl, vin = new_slave(name)
+        kernel, r, state, lay = sl._fast
+        vals = fmu_values(vin)
+        # the value array's slots of the inputs, found by writing each one's value reference in turn
+        vidx = np.empty(len(vin), dtype=np.int64)
+        for j, ref in enumerate(vin):
+            before = r.copy()
+            sl.set_real([ref], [12345.0])
+            vidx[j] = int(np.flatnonzero(r != before)[0])
+            r[:] = before
+        if i == 0:  # compile
+            fmu_loop(kernel, r, state, lay, vals[:2], vidx, c[:2], QUAT_NORM_TOL)
+            continue
+        t0 = time.perf_counter()
+        fmu_loop(kernel, r, state, lay, vals, vidx, c, QUAT_NORM_TOL)
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
 mk_us = lambda: Usque(tuning=CONSISTENT, regime=NOMINAL)
 mk_sd = lambda: Usquesd(tuning=CONSISTENT, regime=NOMINAL)
 loop_usque(mk_us()._st, g[:2], m[:2], b[:2], qa[:2], wa[:2], c[:2], tq[:2])
@@ -473,6 +539,9 @@ out = {{"EstimatorUsque": {{"kernel": best_of(mk_us, py_usque),
                             "kernel_compiled": best_of(mk_us, lambda st: loop_usque(st, g, m, b, qa, wa, c, tq))}},
        "EstimatorUsquesd": {{"kernel": best_of(mk_sd, py_usquesd),
                               "kernel_compiled": best_of(mk_sd, lambda st: loop_usquesd(st, g, m, b, qa, wa, c, tq))}}}}
+for name in out:
+    out[name]["fmu_step"] = fmu_py(name)
+    out[name]["fmu_step_compiled"] = fmu_compiled(name)
 print(json.dumps(out), flush=True)
 """
 

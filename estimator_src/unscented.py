@@ -22,7 +22,7 @@ from lct_common.attitude import (
     normalize_into,
     quat_mult_t,
 )
-from lct_common.jit import njit
+from lct_common.jit import njit, unowned
 from lct_common.kernel_status import FMU_REPAIRED
 
 N = 6
@@ -74,8 +74,9 @@ def state_views(st):
 @njit(inline="always")
 def kernel_views(st):
     """``(q_ref, x, p, chi, qs, s, cnt, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags)``:
-    the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing; ``qs``
-    with all 6 columns, of which 4 are used; ``u``: what a model propagates with, :func:`unscented_step`)."""
+    the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing, and those of
+    a buffer taken without its owner, as :func:`unscented_step` takes it, no reference count; ``qs`` with all
+    6 columns, of which 4 are used; ``u``: what a model propagates with, :func:`unscented_step`)."""
     return (st[R_QREF], st[R_X], st[R_P:R_P + N], st[R_CHI:R_CHI + N_SIGMA], st[R_QS:R_QS + N_SIGMA], st[R_S],
             st[R_CNT], st[R_L:R_L + N], st[R_TMP:R_TMP + N], st[R_QHAT], st[R_WHAT], st[R_ZS:R_ZS + N_SIGMA],
             st[R_WK:R_WK + 20], st[R_Z], st[R_RD], st[R_U], st[R_DIAG], st[R_PAR], st[R_FLAGS])
@@ -224,12 +225,13 @@ def draw_sigma(x, p, q_center, chi, qs, l_buf, tmp):
     return rep
 
 
-@njit
+@njit(inline="always")
 def measurement_update(chi, x, p, zs, z, r_diag, w, wk):
     """Unscented update of ``(x, p)`` in place with the sigma-point measurements ``zs`` (13 x m,
     m <= 6), the measurement ``z`` (m) and a diagonal noise ``r_diag`` (m):
     ``K = Pxz Pzz^-1``, ``x += K (z - z_bar)``, ``P -= K Pzz K^T = K Pxz^T``. Returns False (and changes
-    nothing) if ``Pzz`` is not positive definite. Work space ``wk`` (20 x 6): rows 0 and 1 ``z_bar`` and
+    nothing) if ``Pzz`` is not positive definite. Inlined into the filter's step, where the model's ``m`` is a
+    known small number, so the loops over it unroll. Work space ``wk`` (20 x 6): rows 0 and 1 ``z_bar`` and
     ``dz``, rows 2-7 ``Pzz`` (factored in place), rows 8-13 ``Pxz``, rows 14-19 the gain."""
     m = z.shape[0]
     z_bar = wk[0]
@@ -482,6 +484,7 @@ def unscented_step(st, h, omega_gyro_L, b_magn_L, b_N, q_adcs, omega_adcs, count
     ``outputs(st)`` writes ``omega_hat`` and ``diag`` (a model ignores the inputs it has no use for; a
     status is ``FMU_GATED`` after a rejected sample, else 0). Allocates nothing. Returns ``FMU_REPAIRED``
     when a covariance repair is due to be logged, else the models' status."""
+    st = unowned(st)  # the buffer without its owner: the views below and in the models cost no reference count
     if update_taken(st[R_CNT], st[R_FLAGS, F_RESET] != 0.0, count):
         on_update(st, q_adcs, omega_adcs)
         st[R_S, S_HAVE_SIGMA] = 0.0

@@ -25,7 +25,7 @@ from estimator_src.unscented import R_DIAG, R_QHAT, R_WHAT, filter_ok, filter_re
 from estimator_src.usque import usque_step
 from estimator_src.usquesd import usquesd_step
 from lct_common.fmu_adapter import QUAT_NORM_TOL, VectorSlave, inputs_ok
-from lct_common.jit import njit
+from lct_common.jit import njit, unowned
 from lct_common.kernel_status import FMU_BAD_INPUT, FMU_GATED, FMU_NONFINITE, FMU_REPAIRED
 from lct_common.ranges import Choice, OrPreset, Quaternion
 
@@ -171,9 +171,12 @@ def filter_fmu_end(r, st, bk, lay, status, n_diag):
 
 # One FMU step per core, ``kernel(r, state, lay, count, h, tol)``: check the inputs (``FMU_BAD_INPUT``,
 # nothing changed), save the state into its backup (``state``: both, :func:`fmu_split`), the core's step on
-# views of ``r``, then the outputs, or the state back (``FMU_NONFINITE - k``).
+# views of ``r``, then the outputs, or the state back (``FMU_NONFINITE - k``). ``r`` and ``state`` are taken
+# without their owner (``lct_common.jit.unowned``: the caller holds both for the call), so that the views
+# cost no reference counting.
 @njit
 def discretization_fmu_step(r, state, lay, count, h, tol):
+    r, state = unowned(r), unowned(state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
@@ -184,6 +187,7 @@ def discretization_fmu_step(r, state, lay, count, h, tol):
 
 @njit
 def propagation_fmu_step(r, state, lay, count, h, tol):
+    r, state = unowned(r), unowned(state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
@@ -194,6 +198,7 @@ def propagation_fmu_step(r, state, lay, count, h, tol):
 
 @njit
 def extrapolation_fmu_step(r, state, lay, count, h, tol):
+    r, state = unowned(r), unowned(state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)
@@ -206,6 +211,7 @@ def extrapolation_fmu_step(r, state, lay, count, h, tol):
 def filter_fmu_step(step, n_diag, r, state, lay, count, h, tol):
     """A filter's FMU step with its compiled ``step`` (an FMU without a torque input hands it an empty
     slice, which it does not read)."""
+    r, state = unowned(r), unowned(state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
     st, bk = fmu_split(state)

@@ -21,7 +21,7 @@ import hashlib
 import os
 from pathlib import Path
 
-__all__ = ["njit", "JIT_ENABLED", "cache_dir"]
+__all__ = ["njit", "unowned", "JIT_ENABLED", "cache_dir"]
 
 JIT_ENABLED = os.environ.get("LCT_DISABLE_JIT", "0") not in ("1", "true", "yes")
 
@@ -92,7 +92,37 @@ if JIT_ENABLED:
         kwargs.setdefault("nogil", True)
         return numba.njit(*args, **kwargs)
 
+    from numba.core import cgutils as _cgutils
+    from numba.core import types as _types
+    from numba.extending import intrinsic as _intrinsic
+    from numba.np.arrayobj import make_array as _make_array
+
+    @_intrinsic
+    def unowned(typingctx, arr):
+        """The array ``arr`` itself, without its owner: the same data, shape and strides, no meminfo. Every
+        view made of it, and every pass of it to a compiled function, then costs no reference count, an
+        atomic update of the owner's count that numba makes at each view otherwise. For a kernel's work on
+        a buffer its caller holds for the whole call (the result must not outlive ``arr``, be returned or be
+        stored)."""
+        if not isinstance(arr, _types.Array):
+            return None
+
+        def codegen(context, builder, signature, args):
+            src = _make_array(arr)(context, builder, value=args[0])
+            out = _make_array(arr)(context, builder)
+            out.meminfo = _cgutils.get_null_value(out.meminfo.type)
+            out.parent = _cgutils.get_null_value(out.parent.type)
+            for field in ("nitems", "itemsize", "data", "shape", "strides"):
+                setattr(out, field, getattr(src, field))
+            return out._getvalue()
+
+        return arr(arr), codegen
+
 else:
+
+    def unowned(arr):
+        """Plain-Python stand-in (``LCT_DISABLE_JIT=1``): the array itself."""
+        return arr
 
     def njit(*args, **kwargs):
         """Plain-Python stand-in for ``numba.njit`` (``LCT_DISABLE_JIT=1``)."""
