@@ -19,6 +19,7 @@ import numpy as np
 
 from lct_common.jit import njit
 from lct_common.kernel_status import FMU_BAD_INPUT, FMU_GATED, FMU_NONFINITE, FMU_REPAIRED  # noqa: F401
+from plant_src.params import PlantParams
 
 MAX_STEP = 0.1
 """Longest step an estimator takes, s (20 LCT samples). The estimators are discrete filters of the
@@ -27,9 +28,12 @@ USQUESD's RK4 step of Euler's equations needs ``h |omega|`` well below its stabi
 (4.8 rad/s, the gyro gate, times 0.1 s is 0.48). A longer step is refused like a bad input."""
 
 # -- the sensors' physical range: a sample beyond it cannot come from the sensor -----------------------------
-GYRO_FULL_SCALE = 250.0 * math.pi / 180.0
-"""IAM-20380 full-scale range, rad/s (+-250 deg/s; its 16-bit output saturates at 250.1 deg/s)."""
-MAGN_FULL_SCALE = 800e-6
+_SENSORS = PlantParams()
+"""The sensors' data-sheet figures have one home, the plant's parameter defaults."""
+GYRO_FULL_SCALE = math.radians(2 ** (_SENSORS.gyro_bits - 1) / _SENSORS.gyro_lsb_per_dps)
+"""IAM-20380 full-scale range, rad/s: where its output word saturates (2^15 counts / 131 LSB/(deg/s) =
+250.1 deg/s, the data sheet's +-250 deg/s)."""
+MAGN_FULL_SCALE = _SENSORS.magn_range
 """RM-3100 measurement range, T (+-800 uT per axis)."""
 GATE_MARGIN = 1.1
 """A sample is rejected when a component exceeds the full scale by more than this factor (a margin for

@@ -157,3 +157,24 @@ def test_a_step_longer_than_the_longest_is_refused_and_changes_nothing(samples, 
             assert "exceeds the longest this FMU takes, 0.1 s" in sl.logged[-1]
         assert sl.do_step(k * DT, DT) is True
         np.testing.assert_array_equal(sl.get_real(vout), ref[k])
+
+
+def test_the_gates_pass_every_sample_the_plants_sensors_can_give_and_no_more():
+    """The estimators' gates sit 10 % beyond what the plant's sensor models can output: a saturated gyro
+    word and a saturated magnetometer sample pass them, a sample 20 % beyond either range does not."""
+    from estimator_src.base import GATE_MARGIN, GYRO_GATE, MAGN_GATE, in_range
+    from plant_src.params import PlantParams
+    from plant_src.sensors import gyro_output, magn_sample
+    from plant_src.state import pack_params
+
+    pr = pack_params(PlantParams(), np.zeros(3))[0]
+    xg = np.zeros((3, 4))
+    xg[:, 2] = [1e9, -1e9, 1e9]  # the filter states far beyond the output word
+    w = np.empty(3)
+    gyro_output(xg, pr["gyro_count_max"], pr["gyro_counts_per_rads"], w)
+    b = np.empty(3)
+    magn_sample(np.array([1.0, -1.0, 1.0]), np.zeros(3), 0.0, PlantParams().magn_resolution, pr["magn_range"], b)
+    assert in_range(w, GYRO_GATE) and in_range(b, MAGN_GATE)
+    assert max(abs(w)) * GATE_MARGIN == pytest.approx(GYRO_GATE, rel=1e-4)
+    assert max(abs(b)) * GATE_MARGIN == pytest.approx(MAGN_GATE, rel=1e-12)
+    assert not in_range(1.2 * w, GYRO_GATE) and not in_range(1.2 * b, MAGN_GATE)
