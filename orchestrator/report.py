@@ -40,34 +40,51 @@ def _far(ours, paper, factor=2.0) -> bool:
     return ours is not None and paper and math.isfinite(ours) and not (paper / factor <= ours <= paper * factor)
 
 
-EXPLAIN = {
-    "discretization": (
-        "Discretization holds the last ADCS attitude for 1 s, so its error is the rotation of one ADCS "
-        "interval: it scales with the body rate of *our* plant's trajectory (detumbling from "
-        "[0.22, 0.24, 0.24] rad/s in the dynamic regime, the Eq. 4 pointing loop in the nominal one), "
-        "which is not the paper's Simulink trajectory; the RMSE over 200–800 s follows how fast our "
-        "controller damps the rates."),
-    "extrapolation": (
-        "Linear extrapolation continues the change between the last two ADCS updates; its error depends on "
-        "how much the rate changes within 2 s, i.e. on our plant's trajectory (see discretization), and on "
-        "the reading of the paper's ambiguous wording (stated in the EstimatorExtrapolation readme)."),
-    "propagation": (
-        "Gyro propagation integrates the LCT gyro over at most 1 s from the ADCS attitude: its error is the "
-        "gyro's angle random walk over one interval. The simulated IAM-20380 (0.01 °/s/√Hz, 0.141 °/s per "
-        "200 Hz sample) gives about 0.01° after 1 s (`docs/notes.md`, gyro noise figures), whatever the regime; "
-        "the paper's 0.29° in the nominal regime is 30 times what its own sensor data allow, and its dynamic "
-        "0.033° is closer."),
-    "usque": (
-        "With 1 Hz resets the filters can only improve on gyro propagation inside each 1 s interval, using "
-        "a magnetometer that cannot observe the rotation about the field: with the paper's Table 2 tuning the "
-        "filter believes a gyro about 100 times quieter than the simulated one (σ_v = 2.06e-6 instead of "
-        "1.75e-4 rad/s^½, `docs/notes.md`) and so mostly follows the gyro (see \"Propagation and the filters\" "
-        "below, and the `consistent` tuning for what a tuning matched to the sensors gives)."),
-    "usquesd": (
-        "As for USQUE; USQUESD propagates the rate with Euler's equations and the plant's total torque and "
-        "weighs the gyro as a measurement, so with the paper's σ_gyro (a density used as a per-sample "
-        "standard deviation) it trusts its dynamics more than the gyro."),
-}
+def explain(e: str) -> str:
+    """Why estimator ``e``'s Table 4 figures can differ from the paper's by more than a factor of two (the
+    report shows it when they do). Every figure in it comes from where it has its home: the scenarios and
+    Table 4 (``data/paper/``), the plant's sensor parameters and the filters' tunings."""
+    from estimator_src.tuning import CONSISTENT, NOMINAL, PAPER, usque_tuning
+    from plant_src.params import PlantParams
+
+    sensors = PlantParams()
+    density_deg = math.degrees(sensors.gyro_noise_density)  # deg/s/sqrt(Hz)
+    per_sample_deg = density_deg / math.sqrt(sensors.lct_period)
+    arw_1s_deg = density_deg * math.sqrt(1.0)  # the angle random walk over one 1 s ADCS interval
+    p4 = paper.table4()["propagation"]
+    sv_paper, sv_ours = usque_tuning(PAPER, NOMINAL).sigma_v, usque_tuning(CONSISTENT, NOMINAL).sigma_v
+    texts = {
+        "discretization": (
+            "Discretization holds the last ADCS attitude for 1 s, so its error is the rotation of one ADCS "
+            "interval: it scales with the body rate of *our* plant's trajectory (detumbling from "
+            f"{paper.scenario('dynamic')['omega0']} rad/s in the dynamic regime, the Eq. 4 pointing loop in the "
+            "nominal one), which is not the paper's Simulink trajectory; the RMSE over the evaluation window "
+            "follows how fast our controller damps the rates."),
+        "extrapolation": (
+            "Linear extrapolation continues the change between the last two ADCS updates; its error depends on "
+            "how much the rate changes within 2 s, i.e. on our plant's trajectory (see discretization), and on "
+            "the reading of the paper's ambiguous wording (stated in the EstimatorExtrapolation readme)."),
+        "propagation": (
+            "Gyro propagation integrates the LCT gyro over at most 1 s from the ADCS attitude: its error is the "
+            f"gyro's angle random walk over one interval. The simulated IAM-20380 ({density_deg:.3g} °/s/√Hz, "
+            f"{per_sample_deg:.3g} °/s per {1.0 / sensors.lct_period:g} Hz sample) gives about {arw_1s_deg:.2g}° "
+            "after 1 s (`docs/notes.md`, gyro noise figures), whatever the regime; the paper's "
+            f"{p4['rmse_theta_deg_nominal']:.3g}° in the nominal regime is "
+            f"{p4['rmse_theta_deg_nominal'] / arw_1s_deg:.0f} times what its own sensor data allow, and its "
+            f"dynamic {p4['rmse_theta_deg_dynamic']:.3g}° is closer."),
+        "usque": (
+            "With 1 Hz resets the filters can only improve on gyro propagation inside each 1 s interval, using "
+            "a magnetometer that cannot observe the rotation about the field: with the paper's Table 2 tuning the "
+            f"filter believes a gyro {sv_ours / sv_paper:.0f} times quieter than the simulated one "
+            f"(σ_v = {sv_paper:.2e} instead of {sv_ours:.2e} rad/s^½, `docs/notes.md`) and so mostly follows "
+            "the gyro (see \"Propagation and the filters\" below, and the `consistent` tuning for what a tuning "
+            "matched to the sensors gives)."),
+        "usquesd": (
+            "As for USQUE; USQUESD propagates the rate with Euler's equations and the plant's total torque and "
+            "weighs the gyro as a measurement, so with the paper's σ_gyro (a density used as a per-sample "
+            "standard deviation) it trusts its dynamics more than the gyro."),
+    }
+    return texts[e]
 
 
 def table4_md(results: dict, knowledge_suffix: str = "") -> tuple[str, list[str]]:
@@ -172,7 +189,7 @@ def write_report(out_dir: Path, results: dict, setup: dict) -> Path:
               "RMSEs over the evaluation window (see the set-up); ratio = ours / paper's.", "", t4, ""]
     if far4:
         parts += ["Where ours differ from the paper's by more than a factor of two:", ""]
-        parts += [f"- **{NAMES[e]}**: {EXPLAIN[e]}" for e in far4]
+        parts += [f"- **{NAMES[e]}**: {explain(e)}" for e in far4]
         parts.append("")
     parts += ["### Propagation and the filters", "", propagation_md(results), ""]
     parts += ["### Eq. 27: each algorithm's RMSE θ_vect as a percentage of discretization's", "",

@@ -65,3 +65,27 @@ def test_paper_figures_in_the_report_are_the_data_files(tmp_path):
     assert "| paper, USQUE filter | 0.17 % | 3.63 % |" in text
     assert report.paper_order("dynamic") == ["discretization", "extrapolation", "propagation", "usquesd", "usque"]
     assert report.paper_order("nominal") == ["extrapolation", "discretization", "propagation", "usquesd", "usque"]
+
+
+def test_the_explanations_take_their_figures_from_their_homes(monkeypatch):
+    """The explanation of a Table 4 difference states the paper's figure, the sensor's noise and the
+    tunings as the data files and parameters give them: other data give another text."""
+    import dataclasses
+
+    import plant_src.params as params
+    from estimator_src.tuning import NOMINAL, PAPER, usque_tuning
+
+    text = report.explain("propagation")
+    nominal = paper.table4()["propagation"]["rmse_theta_deg_nominal"]
+    assert f"{nominal:.3g}°" in text
+    assert f"{usque_tuning(PAPER, NOMINAL).sigma_v:.2e}" in report.explain("usque")
+    assert str(paper.scenario("dynamic")["omega0"]) in report.explain("discretization")
+
+    table = {e: dict(v) for e, v in paper.table4().items()}
+    table["propagation"]["rmse_theta_deg_nominal"] = 1.234
+    monkeypatch.setattr(paper, "table4", lambda: table)
+    assert "1.23°" in report.explain("propagation") and f"{nominal:.3g}°" not in report.explain("propagation")
+
+    quieter = dataclasses.replace(params.PlantParams(), gyro_noise_density=math.radians(0.02))
+    monkeypatch.setattr(params, "PlantParams", lambda: quieter)
+    assert "0.02 °/s/√Hz" in report.explain("propagation")
