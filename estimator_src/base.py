@@ -28,11 +28,9 @@ USQUESD's RK4 step of Euler's equations needs ``h |omega|`` well below its stabi
 (4.8 rad/s, the gyro gate, times 0.1 s is 0.48). A longer step is refused like a bad input."""
 
 # -- the sensors' physical range: a sample beyond it cannot come from the sensor -----------------------------
-_SENSORS = PlantParams()
-"""The sensors' data-sheet figures have one home, the plant's parameter defaults."""
+_SENSORS = PlantParams()  # the sensors' data-sheet figures have one home: the plant's parameter defaults
 GYRO_FULL_SCALE = math.radians(2 ** (_SENSORS.gyro_bits - 1) / _SENSORS.gyro_lsb_per_dps)
-"""IAM-20380 full-scale range, rad/s: where its output word saturates (2^15 counts / 131 LSB/(deg/s) =
-250.1 deg/s, the data sheet's +-250 deg/s)."""
+"""IAM-20380 full-scale range, rad/s, where its output word saturates (2^15 counts / 131 LSB/(deg/s))."""
 MAGN_FULL_SCALE = _SENSORS.magn_range
 """RM-3100 measurement range, T (+-800 uT per axis)."""
 GATE_MARGIN = 1.1

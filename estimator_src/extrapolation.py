@@ -164,10 +164,6 @@ class Extrapolation(SimpleState, EstimatorCore):
         """Rotation vector from ``q_{k-1}`` to ``q_k``, rad."""
         return self._st[X_PHI:X_PHI + 3]
 
-    @property
-    def n_updates_used(self) -> int:
-        return int(self._st[X_N_USED])
-
     def step(self, h, omega_gyro_L, b_magn_L, b_ref_N, q_adcs, omega_adcs, adcs_count, torque_B):
         """``EstimatorCore.step`` in one compiled call (:func:`extrapolation_step`)."""
         extrapolation_step(self._st, h, q_adcs, omega_adcs, int(adcs_count))
