@@ -74,9 +74,8 @@ def state_views(st):
 @njit(inline="always")
 def kernel_views(st):
     """``(q_ref, x, p, chi, qs, s, cnt, l, tmp, q_hat, omega_hat, zs, wk, z, r_diag, u, diag, par, flags)``:
-    the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing, and those of
-    a buffer taken without its owner, as :func:`unscented_step` takes it, no reference count; ``qs`` with all
-    6 columns, of which 4 are used; ``u``: what a model propagates with, :func:`unscented_step`)."""
+    the blocks of the state buffer as views (inlined: the views a kernel does not use cost nothing; ``qs``
+    with all 6 columns, of which 4 are used; ``u``: what a model propagates with, :func:`unscented_step`)."""
     return (st[R_QREF], st[R_X], st[R_P:R_P + N], st[R_CHI:R_CHI + N_SIGMA], st[R_QS:R_QS + N_SIGMA], st[R_S],
             st[R_CNT], st[R_L:R_L + N], st[R_TMP:R_TMP + N], st[R_QHAT], st[R_WHAT], st[R_ZS:R_ZS + N_SIGMA],
             st[R_WK:R_WK + 20], st[R_Z], st[R_RD], st[R_U], st[R_DIAG], st[R_PAR], st[R_FLAGS])
@@ -227,12 +226,12 @@ def draw_sigma(x, p, q_center, chi, qs, l_buf, tmp):
 
 @njit(inline="always")
 def measurement_update(chi, x, p, zs, z, r_diag, w, wk):
-    """Unscented update of ``(x, p)`` in place with the sigma-point measurements ``zs`` (13 x m,
-    m <= 6), the measurement ``z`` (m) and a diagonal noise ``r_diag`` (m):
-    ``K = Pxz Pzz^-1``, ``x += K (z - z_bar)``, ``P -= K Pzz K^T = K Pxz^T``. Returns False (and changes
-    nothing) if ``Pzz`` is not positive definite. Inlined into the filter's step, where the model's ``m`` is a
-    known small number, so the loops over it unroll. Work space ``wk`` (20 x 6): rows 0 and 1 ``z_bar`` and
-    ``dz``, rows 2-7 ``Pzz`` (factored in place), rows 8-13 ``Pxz``, rows 14-19 the gain."""
+    """Unscented update of ``(x, p)`` in place with the sigma-point measurements ``zs`` (13 x m, m <= 6), the
+    measurement ``z`` (m) and a diagonal noise ``r_diag`` (m): ``K = Pxz Pzz^-1``, ``x += K (z - z_bar)``,
+    ``P -= K Pzz K^T = K Pxz^T``. Returns False (and changes nothing) if ``Pzz`` is not positive definite.
+    Inlined into each filter's step, where its ``m`` is a constant, so the loops over it unroll. Work space
+    ``wk`` (20 x 6): rows 0 and 1 ``z_bar`` and ``dz``, rows 2-7 ``Pzz`` (factored in place), rows 8-13
+    ``Pxz``, rows 14-19 the gain."""
     m = z.shape[0]
     z_bar = wk[0]
     dz = wk[1]
@@ -317,8 +316,8 @@ class FilterState:
     """The Python face of a filter's state buffer (mixin of the two unscented filter cores).
 
     ``self._st`` is the buffer (``(ST_ROWS, ST_COLS)``), ``self._v`` its named views
-    (:func:`state_views`). The attributes the cores have always had (``q_ref``, ``x``, ``P``, ``chi``,
-    ``qs``, ``s``, ``q_hat``, ``omega_hat``, ``diag``, ``last_count``, ``n_updates``, ``reset``)
+    (:func:`state_views`). The attributes the cores have always had (``q_ref``, ``x``, ``P``, ``s``,
+    ``q_hat``, ``omega_hat``, ``diag``, ``last_count``, ``n_updates``, ``reset``)
     read the buffer; assigning one writes into it, so a compiled step always sees it. A filter sets
     ``_NAME``, ``_N_DIAG`` and ``_STEP`` (its compiled step).
     """
@@ -351,8 +350,6 @@ class FilterState:
     q_ref = _view_prop("q_ref")
     x = _view_prop("x")
     P = _view_prop("p")
-    chi = _view_prop("chi")
-    qs = _view_prop("qs")
     s = _view_prop("s")
     q_hat = _view_prop("q_hat")
     omega_hat = _view_prop("omega_hat")

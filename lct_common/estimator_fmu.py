@@ -40,10 +40,10 @@ check for finiteness followed by the runs (start, stop), then the number of unit
 followed by their first indices."""
 # Its return codes (lct_common.kernel_status): 0 a plain step; FMU_REPAIRED, FMU_GATED a step with something
 # to log; FMU_BAD_INPUT, FMU_NONFINITE - k a refused step that changed nothing. ``state`` is the core's state
-# buffer followed by as much room for its backup (:func:`fmu_split`; one argument, so the call costs no
-# more than before): an FMU step saves the state there once the inputs have passed their check
-# (:func:`fmu_save`), and puts it back when the step would give a non-finite output (:func:`fmu_undo`);
-# after an exception the adapter puts it back.
+# buffer followed by as much room for its backup (:func:`fmu_split`; one argument: each costs the call from
+# Python): an FMU step saves the state there once the inputs have passed their check (:func:`fmu_save`), and
+# puts it back when the step would give a non-finite output (:func:`fmu_undo`); after an exception the
+# adapter puts it back.
 
 
 def fmu_layout(idx: dict, runs, quats) -> np.ndarray:
@@ -67,10 +67,12 @@ def fmu_inputs_ok(r, lay, h, tol):
 
 
 @njit(inline="always")
-def fmu_split(full):
-    """``(state, backup)``: the two halves of an FMU step's ``state`` argument (along its first axis)."""
+def fmu_split(r, full):
+    """``(r, state, backup)``: the value array and the halves of an FMU step's ``state`` argument, without
+    their owner (``lct_common.jit.unowned``; the caller holds both): the step's views cost no reference count."""
+    full = unowned(full)
     n = full.shape[0] // 2
-    return full[:n], full[n:]
+    return unowned(r), full[:n], full[n:]
 
 
 @njit
@@ -171,15 +173,12 @@ def filter_fmu_end(r, st, bk, lay, status, n_diag):
 
 # One FMU step per core, ``kernel(r, state, lay, count, h, tol)``: check the inputs (``FMU_BAD_INPUT``,
 # nothing changed), save the state into its backup (``state``: both, :func:`fmu_split`), the core's step on
-# views of ``r``, then the outputs, or the state back (``FMU_NONFINITE - k``). ``r`` and ``state`` are taken
-# without their owner (``lct_common.jit.unowned``: the caller holds both for the call), so that the views
-# cost no reference counting.
+# views of ``r``, then the outputs, or the state back (``FMU_NONFINITE - k``).
 @njit
 def discretization_fmu_step(r, state, lay, count, h, tol):
-    r, state = unowned(r), unowned(state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
+    r, st, bk = fmu_split(r, state)
     fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
     return simple_fmu_end(r, st, bk, lay, discretization_step(st, r[qa:qa + 4], r[wa:wa + 3], count))
@@ -187,10 +186,9 @@ def discretization_fmu_step(r, state, lay, count, h, tol):
 
 @njit
 def propagation_fmu_step(r, state, lay, count, h, tol):
-    r, state = unowned(r), unowned(state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
+    r, st, bk = fmu_split(r, state)
     fmu_save(st, bk)
     g, qa = lay[L_GYRO], lay[L_QADCS]
     return simple_fmu_end(r, st, bk, lay, propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count))
@@ -198,10 +196,9 @@ def propagation_fmu_step(r, state, lay, count, h, tol):
 
 @njit
 def extrapolation_fmu_step(r, state, lay, count, h, tol):
-    r, state = unowned(r), unowned(state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
+    r, st, bk = fmu_split(r, state)
     fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
     return simple_fmu_end(r, st, bk, lay, extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count))
@@ -211,10 +208,9 @@ def extrapolation_fmu_step(r, state, lay, count, h, tol):
 def filter_fmu_step(step, n_diag, r, state, lay, count, h, tol):
     """A filter's FMU step with its compiled ``step`` (an FMU without a torque input hands it an empty
     slice, which it does not read)."""
-    r, state = unowned(r), unowned(state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
-    st, bk = fmu_split(state)
+    r, st, bk = fmu_split(r, state)
     filter_save(st, bk)
     g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], max(lay[L_TORQUE], 0)
     status = step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,

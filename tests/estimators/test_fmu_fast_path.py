@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from estimator_src.unscented import R_L, R_X, filter_save
-from lct_common.estimator_fmu import fmu_split
 
 DT = 0.005
 N = 600
@@ -110,7 +109,7 @@ def test_bad_step_sizes_repairs_and_exceptions_leave_no_error_state(samples):
     before = (sl.core._st.copy(), sl.get_real(vout))
 
     def broken(r, state, *args):
-        st, bk = fmu_split(state)
+        st, bk = state[:state.shape[0] // 2], state[state.shape[0] // 2:]  # the halves fmu_split gives the step
         filter_save(st, bk)  # the backup, as the compiled step makes it
         st[R_X:R_L] = math.nan  # a half-made step
         raise ValueError("covariance not positive definite after repair")
