@@ -176,9 +176,9 @@ def filter_fmu_end(r, st, bk, lay, status, n_diag):
 # views of ``r``, then the outputs, or the state back (``FMU_NONFINITE - k``).
 @njit
 def discretization_fmu_step(r, state, lay, count, h, tol):
+    r, st, bk = fmu_split(r, state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
-    r, st, bk = fmu_split(r, state)
     fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
     return simple_fmu_end(r, st, bk, lay, discretization_step(st, r[qa:qa + 4], r[wa:wa + 3], count))
@@ -186,9 +186,9 @@ def discretization_fmu_step(r, state, lay, count, h, tol):
 
 @njit
 def propagation_fmu_step(r, state, lay, count, h, tol):
+    r, st, bk = fmu_split(r, state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
-    r, st, bk = fmu_split(r, state)
     fmu_save(st, bk)
     g, qa = lay[L_GYRO], lay[L_QADCS]
     return simple_fmu_end(r, st, bk, lay, propagation_step(st, h, r[g:g + 3], r[qa:qa + 4], count))
@@ -196,9 +196,9 @@ def propagation_fmu_step(r, state, lay, count, h, tol):
 
 @njit
 def extrapolation_fmu_step(r, state, lay, count, h, tol):
+    r, st, bk = fmu_split(r, state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
-    r, st, bk = fmu_split(r, state)
     fmu_save(st, bk)
     qa, wa = lay[L_QADCS], lay[L_WADCS]
     return simple_fmu_end(r, st, bk, lay, extrapolation_step(st, h, r[qa:qa + 4], r[wa:wa + 3], count))
@@ -208,9 +208,9 @@ def extrapolation_fmu_step(r, state, lay, count, h, tol):
 def filter_fmu_step(step, n_diag, r, state, lay, count, h, tol):
     """A filter's FMU step with its compiled ``step`` (an FMU without a torque input hands it an empty
     slice, which it does not read)."""
+    r, st, bk = fmu_split(r, state)
     if not fmu_inputs_ok(r, lay, h, tol):
         return FMU_BAD_INPUT
-    r, st, bk = fmu_split(r, state)
     filter_save(st, bk)
     g, m, b, qa, wa, tq = lay[L_GYRO], lay[L_MAGN], lay[L_BREF], lay[L_QADCS], lay[L_WADCS], max(lay[L_TORQUE], 0)
     status = step(st, h, r[g:g + 3], r[m:m + 3], r[b:b + 3], r[qa:qa + 4], r[wa:wa + 3], count,
