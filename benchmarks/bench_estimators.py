@@ -516,13 +516,7 @@ def fmu_compiled(name):
         sl, vin = new_slave(name)
         kernel, r, state, lay = sl._fast
         vals = fmu_values(vin)
-        # the value array's slots of the inputs, found by writing each one's value reference in turn
-        vidx = np.empty(len(vin), dtype=np.int64)
-        for j, ref in enumerate(vin):
-            before = r.copy()
-            sl.set_real([ref], [12345.0])
-            vidx[j] = int(np.flatnonzero(r != before)[0])
-            r[:] = before
+        vidx = np.array(vin, dtype=np.int64)  # a value reference is its variable's slot in the value array
         if i == 0:  # compile
             fmu_loop(kernel, r, state, lay, vals[:2], vidx, c[:2], QUAT_NORM_TOL)
             continue

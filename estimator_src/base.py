@@ -13,8 +13,6 @@ corrects with the measurements of ``t``, then propagates to ``t + h``; afterward
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from lct_common.jit import njit
@@ -29,7 +27,7 @@ USQUESD's RK4 step of Euler's equations needs ``h |omega|`` well below its stabi
 
 # -- the sensors' physical range: a sample beyond it cannot come from the sensor -----------------------------
 _SENSORS = PlantParams()  # the sensors' data-sheet figures have one home: the plant's parameter defaults
-GYRO_FULL_SCALE = math.radians(2 ** (_SENSORS.gyro_bits - 1) / _SENSORS.gyro_lsb_per_dps)
+GYRO_FULL_SCALE = _SENSORS.gyro_full_scale
 """IAM-20380 full-scale range, rad/s, where its output word saturates (2^15 counts / 131 LSB/(deg/s))."""
 MAGN_FULL_SCALE = _SENSORS.magn_range
 """RM-3100 measurement range, T (+-800 uT per axis)."""

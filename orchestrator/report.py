@@ -43,13 +43,12 @@ def _far(ours, paper, factor=2.0) -> bool:
 def explain(e: str) -> str:
     """Why estimator ``e``'s Table 4 figures can differ from the paper's by more than a factor of two (the
     report shows it when they do). Every figure in it comes from where it has its home: the scenarios and
-    Table 4 (``data/paper/``), the plant's sensor parameters and the filters' tunings."""
+    Table 4 (``data/paper/``) and the filters' tunings with the sensor figures they take from the plant."""
+    from estimator_src import tuning
     from estimator_src.tuning import CONSISTENT, NOMINAL, PAPER, usque_tuning
-    from plant_src.params import PlantParams
 
-    sensors = PlantParams()
-    density_deg = math.degrees(sensors.gyro_noise_density)  # deg/s/sqrt(Hz)
-    per_sample_deg = density_deg / math.sqrt(sensors.lct_period)
+    density_deg = math.degrees(tuning.GYRO_DENSITY)  # deg/s/sqrt(Hz)
+    per_sample_deg = math.degrees(tuning.GYRO_SIGMA_SAMPLE)
     arw_1s_deg = density_deg * math.sqrt(1.0)  # the angle random walk over one 1 s ADCS interval
     p4 = paper.table4()["propagation"]
     sv_paper, sv_ours = usque_tuning(PAPER, NOMINAL).sigma_v, usque_tuning(CONSISTENT, NOMINAL).sigma_v
@@ -67,7 +66,7 @@ def explain(e: str) -> str:
         "propagation": (
             "Gyro propagation integrates the LCT gyro over at most 1 s from the ADCS attitude: its error is the "
             f"gyro's angle random walk over one interval. The simulated IAM-20380 ({density_deg:.3g} °/s/√Hz, "
-            f"{per_sample_deg:.3g} °/s per {1.0 / sensors.lct_period:g} Hz sample) gives about {arw_1s_deg:.2g}° "
+            f"{per_sample_deg:.3g} °/s per {tuning.GYRO_BAND:g} Hz sample) gives about {arw_1s_deg:.2g}° "
             "after 1 s (`docs/notes.md`, gyro noise figures), whatever the regime; the paper's "
             f"{p4['rmse_theta_deg_nominal']:.3g}° in the nominal regime is "
             f"{p4['rmse_theta_deg_nominal'] / arw_1s_deg:.0f} times what its own sensor data allow, and its "

@@ -268,6 +268,11 @@ class PlantParams:
         return np.diag([m * (y * y + z * z) / 12.0, m * (x * x + z * z) / 12.0, m * (x * x + y * y) / 12.0])
 
     @property
+    def gyro_full_scale(self) -> float:
+        """Gyro range, rad/s per axis: where its output word saturates, 2^(bits-1) counts over the sensitivity."""
+        return math.radians(2 ** (self.gyro_bits - 1) / self.gyro_lsb_per_dps)
+
+    @property
     def semi_major_axis(self) -> float:
         return R_EARTH + self.altitude
 

@@ -70,9 +70,7 @@ def test_paper_figures_in_the_report_are_the_data_files(tmp_path):
 def test_the_explanations_take_their_figures_from_their_homes(monkeypatch):
     """The explanation of a Table 4 difference states the paper's figure, the sensor's noise and the
     tunings as the data files and parameters give them: other data give another text."""
-    import dataclasses
-
-    import plant_src.params as params
+    from estimator_src import tuning
     from estimator_src.tuning import NOMINAL, PAPER, usque_tuning
 
     text = report.explain("propagation")
@@ -86,6 +84,5 @@ def test_the_explanations_take_their_figures_from_their_homes(monkeypatch):
     monkeypatch.setattr(paper, "table4", lambda: table)
     assert "1.23°" in report.explain("propagation") and f"{nominal:.3g}°" not in report.explain("propagation")
 
-    quieter = dataclasses.replace(params.PlantParams(), gyro_noise_density=math.radians(0.02))
-    monkeypatch.setattr(params, "PlantParams", lambda: quieter)
+    monkeypatch.setattr(tuning, "GYRO_DENSITY", math.radians(0.02))
     assert "0.02 °/s/√Hz" in report.explain("propagation")
